@@ -1,0 +1,34 @@
+# particle_sim — the two commands a new machine needs: `make run` and `make test`.
+# Both create .venv/ with the pinned dependencies on first use; `make setup` does only that.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.particle_sim-installed
+# Every process that joins a ROS graph stays on this machine.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export PYTHONUNBUFFERED := 1
+
+.PHONY: setup test run bench clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+test: setup
+	$(PY) -m pytest
+
+run: setup
+	$(PY) -m particle_sim.cli.main demo
+
+bench: setup
+	$(PY) bench/tracer.py --n 100000 --steps 20 --forces drag
+	$(PY) bench/tracer.py --n 100000 --steps 20 --forces all
+
+clean:
+	rm -rf build install log runs

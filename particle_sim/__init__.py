@@ -1,0 +1,1 @@
+"""particle_sim: Lagrangian particle trajectories in rocket-chamber flows (Katta 2011)."""

@@ -1,0 +1,1 @@
+"""particle_sim.cli layer (see docs/ARCHITECTURE.md)."""

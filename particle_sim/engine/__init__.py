@@ -1,0 +1,1 @@
+"""particle_sim.engine layer (see docs/ARCHITECTURE.md)."""

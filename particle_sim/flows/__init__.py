@@ -1,0 +1,1 @@
+"""particle_sim.flows layer (see docs/ARCHITECTURE.md)."""

@@ -1,0 +1,1 @@
+"""particle_sim.physics layer (see docs/ARCHITECTURE.md)."""

@@ -1,0 +1,1 @@
+"""particle_sim.recording layer (see docs/ARCHITECTURE.md)."""

@@ -1,0 +1,1 @@
+"""particle_sim.ros layer (see docs/ARCHITECTURE.md)."""

@@ -1,0 +1,1 @@
+"""particle_sim.studies layer (see docs/ARCHITECTURE.md)."""
