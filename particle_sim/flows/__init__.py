@@ -1,1 +1,16 @@
-"""particle_sim.flows layer (see docs/ARCHITECTURE.md)."""
+"""Analytic chamber mean flows, nondimensional (see docs/ARCHITECTURE.md and docs/FLOWS.md)."""
+
+from .axisymmetric import AxisymmetricFlow, cartesian_sample, cartesian_velocity, sample_points
+from .bidirectional_vortex import BidirectionalVortex, bv_profile
+from .solid_rocket_motor import SolidRocketMotor, srm_profile
+
+__all__ = [
+    "AxisymmetricFlow",
+    "BidirectionalVortex",
+    "SolidRocketMotor",
+    "bv_profile",
+    "cartesian_sample",
+    "cartesian_velocity",
+    "sample_points",
+    "srm_profile",
+]
