@@ -1,0 +1,89 @@
+"""The particle set: a structure of arrays with the live particles packed in [0, n)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class CapacityError(ValueError):
+    """Adding particles would exceed the live-particle cap."""
+
+
+class ParticleSet:
+    """Live particles. `state` (6, capacity): x, y, z (m), vx, vy, vz (m/s); `diameter` (m),
+    `density` (kg/m^3), `ids` (uint32, unique per run), `label` (int32 index into `labels`),
+    `t_injected` (s). Only the first `n` columns are live; `view()` returns them."""
+
+    def __init__(self, max_particles: int, capacity: int = 1024):
+        self.max_particles = int(max_particles)
+        self.n = 0
+        self.next_id = 0
+        self.labels: list[str] = []
+        self._label_index: dict[str, int] = {}
+        self._allocate(min(capacity, self.max_particles))
+
+    def _allocate(self, capacity: int) -> None:
+        old = getattr(self, 'state', None)
+        n = self.n
+        state = np.zeros((6, capacity))
+        diameter, density = np.zeros(capacity), np.zeros(capacity)
+        ids, label = np.zeros(capacity, np.uint32), np.zeros(capacity, np.int32)
+        t_injected = np.zeros(capacity)
+        if old is not None:
+            state[:, :n] = self.state[:, :n]
+            diameter[:n], density[:n] = self.diameter[:n], self.density[:n]
+            ids[:n], label[:n], t_injected[:n] = self.ids[:n], self.label[:n], self.t_injected[:n]
+        self.state, self.diameter, self.density = state, diameter, density
+        self.ids, self.label, self.t_injected = ids, label, t_injected
+
+    def label_id(self, label: str) -> int:
+        """Index of `label` in the label table, adding it if new."""
+        index = self._label_index.get(label)
+        if index is None:
+            index = self._label_index[label] = len(self.labels)
+            self.labels.append(label)
+        return index
+
+    def add(self, positions: np.ndarray, velocities: np.ndarray, diameters: np.ndarray,
+            densities: np.ndarray, label: str, t: float) -> np.ndarray:
+        """Append particles ((k,3) m, (k,3) m/s, (k,) m, (k,) kg/m^3); returns their ids."""
+        k = len(diameters)
+        if self.n + k > self.max_particles:
+            raise CapacityError(f'{k} particles would exceed the cap of {self.max_particles} '
+                                f'live particles ({self.n} live)')
+        if self.n + k > self.state.shape[1]:
+            self._allocate(min(self.max_particles, max(2 * self.state.shape[1], self.n + k)))
+        sl = slice(self.n, self.n + k)
+        self.state[:3, sl] = np.asarray(positions, float).T
+        self.state[3:, sl] = np.asarray(velocities, float).T
+        self.diameter[sl] = diameters
+        self.density[sl] = densities
+        ids = np.arange(self.next_id, self.next_id + k, dtype=np.uint32)
+        self.ids[sl] = ids
+        self.label[sl] = self.label_id(label)
+        self.t_injected[sl] = t
+        self.n += k
+        self.next_id += k
+        return ids
+
+    def remove(self, gone: np.ndarray) -> None:
+        """Drop the live particles where the boolean mask `gone` (length n) is true."""
+        keep = np.flatnonzero(~gone)
+        m = len(keep)
+        self.state[:, :m] = self.state[:, keep]
+        for arr in (self.diameter, self.density, self.ids, self.label, self.t_injected):
+            arr[:m] = arr[keep]
+        self.n = m
+
+    def clear(self) -> None:
+        """Remove every particle (ids keep counting up)."""
+        self.n = 0
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 3) view-free copy of the live positions, m."""
+        return self.state[:3, :self.n].T.copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.state[3:, :self.n].T.copy()

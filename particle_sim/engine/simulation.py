@@ -1,0 +1,156 @@
+"""The simulation: a scenario's flow, the particle set, the stepper and injection, on one clock."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..flows.axisymmetric import AxisymmetricFlow
+from ..flows.bidirectional_vortex import BidirectionalVortex
+from ..flows.solid_rocket_motor import SolidRocketMotor
+from ..physics.forces import force_constants
+from ..physics.parameters import Scenario, check_value
+from . import stepper
+from .events import EventBatch
+from .injection import sample_request
+from .particles import ParticleSet
+from .request import InjectionRequest, RequestDefaults
+
+FLOW_KINDS = {'bv': stepper.KIND_BV, 'srm': stepper.KIND_SRM}
+
+
+def make_flow(sc: Scenario) -> AxisymmetricFlow:
+    """The scenario's nondimensional mean flow (thesis §3.1 or §3.2)."""
+    p = sc.params
+    if sc.kind == 'bv':
+        return BidirectionalVortex(p['bv.kappa'], p['bv.vortex_reynolds'])
+    return SolidRocketMotor(p['srm.epsilon'], p['srm.flow'])
+
+
+class Simulation:
+    """Particles in one chamber flow, advanced on simulation time `t` (s). No ROS, no I/O."""
+
+    def __init__(self, sc: Scenario, seed: int | None = None):
+        self.scenario = sc
+        self.seed = sc['seed'] if seed is None else seed
+        self.t = 0.0
+        self.particles = ParticleSet(sc['max_particles'])
+        self._rng = np.random.default_rng(self.seed)
+        self._configure()
+
+    def _configure(self) -> None:
+        sc = self.scenario
+        p = sc.params
+        self._kind = FLOW_KINDS[sc.kind]
+        self.flow = make_flow(sc)
+        self._prm = self.flow.params
+        self._c = force_constants(sc)
+        g = np.zeros(stepper.N_GEOMETRY)
+        g[stepper.RADIUS] = sc.radius
+        g[stepper.VELOCITY] = sc.velocity_scale
+        g[stepper.LENGTH] = sc.length
+        g[stepper.SURFACE_CONTACT] = float(p['wall_contact'] == 'surface')
+        g[stepper.MAX_STEP] = p['max_step']
+        g[stepper.STEP_FRACTION] = p['step_fraction']
+        g[stepper.FULL_FORCES] = float(any(p[f'forces.{name}'] for name in (
+            'faxen', 'virtual_mass', 'pressure_gradient', 'saffman')))
+        self._g = g
+        self.particles.max_particles = p['max_particles']
+
+    def update(self, changes: dict[str, Any]) -> None:
+        """Change parameters at run time (validated; nothing changes if one is refused)."""
+        params = dict(self.scenario.params)
+        for name, value in changes.items():
+            params[name] = check_value(name, value)
+        sc = Scenario(params)
+        _ = sc.gas_density
+        self.scenario = sc
+        self._configure()
+
+    def request_defaults(self) -> RequestDefaults:
+        """Limits and defaults for parsing injection requests in this chamber."""
+        sc = self.scenario
+        return RequestDefaults(
+            diameter=sc['particle.diameter'], density_ratio=sc['particle.density_ratio'],
+            max_count=sc['max_request_count'], chamber_radius=sc.radius,
+            chamber_length_ratio=sc.length_ratio)
+
+    def inject(self, request: InjectionRequest) -> np.ndarray:
+        """Add the particles of a parsed request at the current time; returns their ids."""
+        pos, vel, dia, rho = sample_request(request, self.scenario, self._rng, self.gas_velocity)
+        return self.particles.add(pos, vel, dia, rho, request.label, self.t)
+
+    def add_particles(self, positions: np.ndarray, velocities: np.ndarray | None,
+                      diameters: np.ndarray, densities: np.ndarray, label: str = '') -> np.ndarray:
+        """Add particles directly: (k,3) m; velocities (k,3) m/s or None for the gas velocity."""
+        positions = np.atleast_2d(np.asarray(positions, float))
+        if velocities is None:
+            velocities = self.gas_velocity(positions)
+        k = len(positions)
+        return self.particles.add(positions, np.broadcast_to(velocities, (k, 3)),
+                                  np.broadcast_to(diameters, (k,)),
+                                  np.broadcast_to(densities, (k,)), label, self.t)
+
+    def gas_velocity(self, points: np.ndarray) -> np.ndarray:
+        """Gas velocity (k,3) m/s at points (k,3) m."""
+        pts = np.ascontiguousarray(np.atleast_2d(points).T, dtype=float)
+        out = np.empty_like(pts)
+        stepper.gas_velocity_kernel(self._kind, self._prm, self._g, pts, out)
+        return out.T
+
+    def gas_sample(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Gas velocity (k,3) m/s, gradient (k,3,3) 1/s and Laplacian (k,3) 1/(m s) at (k,3) m."""
+        a, u = self.scenario.radius, self.scenario.velocity_scale
+        vel, grad, lap = self.flow.sample(np.atleast_2d(points) / a)
+        return vel * u, grad * (u / a), lap * (u / a**2)
+
+    def acceleration(self, positions: np.ndarray, velocities: np.ndarray,
+                     diameters: np.ndarray, densities: np.ndarray) -> np.ndarray:
+        """dv/dt (k,3) m/s^2 of particles at the given states, as the integrator sees it."""
+        state = np.ascontiguousarray(np.hstack([np.atleast_2d(positions),
+                                                np.atleast_2d(velocities)]).T, dtype=float)
+        k = state.shape[1]
+        out = np.empty((3, k))
+        stepper.acceleration_kernel(self._kind, self._prm, self._g, self._c, state,
+                                    np.broadcast_to(np.asarray(diameters, float), (k,)).copy(),
+                                    np.broadcast_to(np.asarray(densities, float), (k,)).copy(),
+                                    out)
+        return out.T
+
+    def advance(self, dt: float) -> EventBatch:
+        """Advance every live particle by dt (s); remove and return those that hit a boundary."""
+        ps = self.particles
+        n = ps.n
+        status = np.zeros(n, np.int8)
+        event_t = np.zeros(n)
+        event_state = np.zeros((6, n))
+        if n:
+            stepper.advance_kernel(self._kind, self._prm, self._g, self._c, ps.state,
+                                   ps.diameter, ps.density, n, float(dt),
+                                   status, event_t, event_state)
+        done = status != stepper.ALIVE
+        sc = self.scenario
+        if not done.any():
+            self.t += dt
+            return EventBatch.empty(sc.radius, sc.length)
+        idx = np.flatnonzero(done)
+        idx = idx[np.argsort(event_t[idx], kind='stable')]
+        batch = EventBatch(
+            kind=status[idx], ids=ps.ids[idx].copy(), t=self.t + event_t[idx],
+            state=event_state[:, idx].T.copy(), diameter=ps.diameter[idx].copy(),
+            density=ps.density[idx].copy(),
+            label=[ps.labels[j] for j in ps.label[idx]], radius=sc.radius, length=sc.length)
+        ps.remove(done)
+        self.t += dt
+        return batch
+
+    def clear(self) -> None:
+        """Remove every particle; time goes on."""
+        self.particles.clear()
+
+    def reset(self) -> None:
+        """Remove every particle, restart time at 0 and the random stream at the seed."""
+        self.particles = ParticleSet(self.scenario['max_particles'])
+        self._rng = np.random.default_rng(self.seed)
+        self.t = 0.0

@@ -1,0 +1,294 @@
+"""The particle integrator: exponential RK4 (Cox–Matthews ETDRK4) in Cartesian coordinates.
+
+Each particle obeys x' = v, v' = lambda (u(x) - v) + a(x, v), lambda = f / tau_eff (drag,
+thesis eq. 2.20; a: the other forces of chapter 2, `physics.forces`). Over one step lambda is
+frozen at its start value lambda_n and the system is split into the linear part
+L = [[0, 1], [0, -lambda_n]] (per component) and the remainder
+N = (0, lambda_n u(x) + (lambda(x, v) - lambda_n)(u - v) + a(x, v)). The linear part is integrated
+exactly through the matrix functions phi_k(hL), which for this upper-triangular block are
+
+    phi_k(hL) = [[1/k!, h phi_{k+1}(z)], [0, phi_k(z)]],   z = -lambda_n h,
+
+so a particle of any response time tau_p is stable at any step, the stiff limit v -> u is reached
+exactly, and for lambda h -> 0 the scheme is an ordinary fourth-order Runge–Kutta method (Cox &
+Matthews 2002, J. Comput. Phys. 176). The step of each particle is bounded by `max_step` and by
+`step_fraction / |grad u|` (the local flow time), so every particle takes its own substeps within
+one call; particles are independent (one-way coupling), so the loop runs in parallel and the
+result does not depend on the thread count.
+
+Boundary crossings (wall r = r_wall, headwall z = 0, exit z = L) are located inside the step
+where they occur: the step length to the crossing is found by regula falsi on the boundary
+function, re-integrating from the step's start, so an event's position carries the integrator's
+accuracy rather than the step's.
+
+All arrays SI: state (6, n) rows x, y, z (m), vx, vy, vz (m/s).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..flows.axisymmetric import cartesian_sample, cartesian_velocity
+from ..flows.bidirectional_vortex import bv_profile
+from ..flows.solid_rocket_motor import srm_profile
+from ..physics.forces import (
+    GRAVITY,
+    GX,
+    GY,
+    GZ,
+    drag_rate,
+    other_acceleration,
+    particle_coefficients,
+)
+
+ALIVE, WALL, HEADWALL, EXIT, INVALID = 0, 1, 2, 3, 4
+KIND_BV, KIND_SRM = 0, 1
+
+# Layout of the geometry/step array `g`.
+_INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np.float64)
+
+RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES = range(7)
+N_GEOMETRY = 7
+
+
+@njit(cache=True)
+def _profile(kind, prm, s):
+    if kind == KIND_BV:
+        return bv_profile(s, prm)
+    return srm_profile(s, prm)
+
+
+@njit(cache=True)
+def flow_sample(kind, prm, g, x, y, z):
+    """Gas velocity (m/s), gradient (1/s, row-major) and Laplacian (1/(m s)) at a point (m)."""
+    a = g[RADIUS]
+    xs, ys, zs = x / a, y / a, z / a
+    smp = cartesian_sample(xs, ys, zs, _profile(kind, prm, xs * xs + ys * ys))
+    u = g[VELOCITY]
+    ga = u / a
+    la = ga / a
+    return (smp[0] * u, smp[1] * u, smp[2] * u,
+            smp[3] * ga, smp[4] * ga, smp[5] * ga, smp[6] * ga, smp[7] * ga, smp[8] * ga,
+            smp[9] * ga, smp[10] * ga, smp[11] * ga,
+            smp[12] * la, smp[13] * la, smp[14] * la)
+
+
+@njit(cache=True)
+def flow_velocity(kind, prm, g, x, y, z):
+    """Gas velocity (m/s) at a point (m)."""
+    a = g[RADIUS]
+    xs, ys, zs = x / a, y / a, z / a
+    ux, uy, uz = cartesian_velocity(xs, ys, zs, _profile(kind, prm, xs * xs + ys * ys))
+    u = g[VELOCITY]
+    return ux * u, uy * u, uz * u
+
+
+@njit(cache=True)
+def _phi(z):
+    """(e^z, phi_1(z), phi_2(z), phi_3(z), phi_4(z)), phi_k(z) = sum_j z^j / (j + k)!."""
+    if abs(z) < 1.0:
+        p4 = 0.0
+        for j in range(16, -1, -1):
+            p4 = p4 * z + _INV_FACTORIAL[j + 4]
+        p3 = 1.0 / 6.0 + z * p4
+        p2 = 0.5 + z * p3
+        p1 = 1.0 + z * p2
+        return 1.0 + z * p1, p1, p2, p3, p4
+    e = math.exp(z)
+    p1 = (e - 1.0) / z
+    p2 = (p1 - 1.0) / z
+    p3 = (p2 - 0.5) / z
+    p4 = (p3 - 1.0 / 6.0) / z
+    return e, p1, p2, p3, p4
+
+
+@njit(cache=True)
+def _remainder(kind, prm, g, coef, c, lam, x, y, z, vx, vy, vz):
+    """N(x, v) of the module docstring, m/s^2."""
+    if g[FULL_FORCES] != 0.0:
+        smp = flow_sample(kind, prm, g, x, y, z)
+        ux, uy, uz = smp[0], smp[1], smp[2]
+        wx, wy, wz = ux - vx, uy - vy, uz - vz
+        ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
+    else:
+        ux, uy, uz = flow_velocity(kind, prm, g, x, y, z)
+        wx, wy, wz = ux - vx, uy - vy, uz - vz
+        k = coef[4] * c[GRAVITY]
+        ax, ay, az = k * c[GX], k * c[GY], k * c[GZ]
+    dl = drag_rate(coef, c, wx, wy, wz) - lam
+    return lam * ux + dl * wx + ax, lam * uy + dl * wy + ay, lam * uz + dl * wz + az
+
+
+@njit(cache=True)
+def etd_step(kind, prm, g, coef, c, lam, h, x, y, z, vx, vy, vz):
+    """One ETDRK4 step of length h (s) from (x, v) with the drag rate frozen at lam (1/s)."""
+    e2, a1, a2, _, _ = _phi(-0.5 * lam * h)
+    e1, p1, p2, p3, p4 = _phi(-lam * h)
+    hh = 0.5 * h
+    cx, cv = hh * hh * a2, hh * a1  # half-step weights of N in x and v
+    n1x, n1y, n1z = _remainder(kind, prm, g, coef, c, lam, x, y, z, vx, vy, vz)
+    bx, by, bz = x + hh * a1 * vx, y + hh * a1 * vy, z + hh * a1 * vz
+    xa, ya, za = bx + cx * n1x, by + cx * n1y, bz + cx * n1z
+    vax, vay, vaz = e2 * vx + cv * n1x, e2 * vy + cv * n1y, e2 * vz + cv * n1z
+    n2x, n2y, n2z = _remainder(kind, prm, g, coef, c, lam, xa, ya, za, vax, vay, vaz)
+    n3x, n3y, n3z = _remainder(kind, prm, g, coef, c, lam,
+                               bx + cx * n2x, by + cx * n2y, bz + cx * n2z,
+                               e2 * vx + cv * n2x, e2 * vy + cv * n2y, e2 * vz + cv * n2z)
+    mx, my, mz = 2.0 * n3x - n1x, 2.0 * n3y - n1y, 2.0 * n3z - n1z
+    n4x, n4y, n4z = _remainder(kind, prm, g, coef, c, lam,
+                               xa + hh * a1 * vax + cx * mx, ya + hh * a1 * vay + cx * my,
+                               za + hh * a1 * vaz + cx * mz,
+                               e2 * vax + cv * mx, e2 * vay + cv * my, e2 * vaz + cv * mz)
+    w1x, w23x, w4x = p2 - 3.0 * p3 + 4.0 * p4, 2.0 * (p3 - 2.0 * p4), 4.0 * p4 - p3
+    w1v, w23v, w4v = p1 - 3.0 * p2 + 4.0 * p3, 2.0 * (p2 - 2.0 * p3), 4.0 * p3 - p2
+    hx = h * h
+    return (x + h * p1 * vx + hx * (w1x * n1x + w23x * (n2x + n3x) + w4x * n4x),
+            y + h * p1 * vy + hx * (w1x * n1y + w23x * (n2y + n3y) + w4x * n4y),
+            z + h * p1 * vz + hx * (w1x * n1z + w23x * (n2z + n3z) + w4x * n4z),
+            e1 * vx + h * (w1v * n1x + w23v * (n2x + n3x) + w4v * n4x),
+            e1 * vy + h * (w1v * n1y + w23v * (n2y + n3y) + w4v * n4y),
+            e1 * vz + h * (w1v * n1z + w23v * (n2z + n3z) + w4v * n4z))
+
+
+@njit(cache=True)
+def _boundary(which, x, y, z, r_wall, length):
+    """Signed distance-like boundary function, < 0 inside: wall (r^2 - r_w^2), headwall, exit."""
+    if which == WALL:
+        return x * x + y * y - r_wall * r_wall
+    if which == HEADWALL:
+        return -z
+    return z - length
+
+
+@njit(cache=True)
+def _crossed(x, y, z, r_wall, length):
+    """The first boundary (WALL, HEADWALL, EXIT) the point is beyond, or ALIVE."""
+    if x * x + y * y >= r_wall * r_wall:
+        return WALL
+    if z <= 0.0:
+        return HEADWALL
+    if z >= length:
+        return EXIT
+    return ALIVE
+
+
+@njit(cache=True)
+def _locate(kind, prm, g, coef, c, lam, h, s0, which, r_wall, length):
+    """Step length in (0, h] to the crossing of boundary `which` (regula falsi, Illinois)."""
+    lo, hi = 0.0, h
+    f_lo = _boundary(which, s0[0], s0[1], s0[2], r_wall, length)
+    e = etd_step(kind, prm, g, coef, c, lam, h, s0[0], s0[1], s0[2], s0[3], s0[4], s0[5])
+    f_hi = _boundary(which, e[0], e[1], e[2], r_wall, length)
+    side = 0
+    for _ in range(60):
+        if f_hi == f_lo:
+            break
+        mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        if not (lo < mid < hi):
+            mid = 0.5 * (lo + hi)
+        e = etd_step(kind, prm, g, coef, c, lam, mid, s0[0], s0[1], s0[2], s0[3], s0[4], s0[5])
+        f_mid = _boundary(which, e[0], e[1], e[2], r_wall, length)
+        if f_mid >= 0.0:
+            hi, f_hi = mid, f_mid
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        else:
+            lo, f_lo = mid, f_mid
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if hi - lo <= 1e-13 * h:
+            break
+    return hi
+
+
+@njit(cache=True)
+def _step_length(kind, prm, g, x, y, z, remaining):
+    h = min(g[MAX_STEP], remaining)
+    if g[STEP_FRACTION] > 0.0:
+        smp = flow_sample(kind, prm, g, x, y, z)
+        norm2 = 0.0
+        for k in range(3, 12):
+            norm2 += smp[k] * smp[k]
+        if norm2 > 0.0:
+            h = min(h, g[STEP_FRACTION] / math.sqrt(norm2))
+    return h
+
+
+@njit(cache=True)
+def _advance_one(kind, prm, g, c, state, i, diameter, density, dt, status, event_t, event_state):
+    coef = particle_coefficients(diameter, density, c)
+    r_wall = g[RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
+    length = g[LENGTH]
+    s = np.empty(6)
+    for k in range(6):
+        s[k] = state[k, i]
+    t = 0.0
+    while dt - t > 1e-14 * dt:
+        h = _step_length(kind, prm, g, s[0], s[1], s[2], dt - t)
+        ux, uy, uz = flow_velocity(kind, prm, g, s[0], s[1], s[2])
+        lam = drag_rate(coef, c, ux - s[3], uy - s[4], uz - s[5])
+        e = etd_step(kind, prm, g, coef, c, lam, h, s[0], s[1], s[2], s[3], s[4], s[5])
+        finite = True
+        for k in range(6):
+            if not math.isfinite(e[k]):
+                finite = False
+        if not finite:
+            status[i] = INVALID
+            event_t[i] = t
+            for k in range(6):
+                event_state[k, i] = s[k]
+            return
+        which = _crossed(e[0], e[1], e[2], r_wall, length)
+        if which != ALIVE:
+            # the earliest of the boundaries crossed during this step
+            best = h
+            for b in (WALL, HEADWALL, EXIT):
+                if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
+                    hb = _locate(kind, prm, g, coef, c, lam, h, s, b, r_wall, length)
+                    if hb <= best:
+                        best, which = hb, b
+            e = etd_step(kind, prm, g, coef, c, lam, best, s[0], s[1], s[2], s[3], s[4], s[5])
+            status[i] = which
+            event_t[i] = t + best
+            for k in range(6):
+                event_state[k, i] = e[k]
+            return
+        for k in range(6):
+            s[k] = e[k]
+        t += h
+    for k in range(6):
+        state[k, i] = s[k]
+
+
+@njit(parallel=True, cache=True)
+def advance_kernel(kind, prm, g, c, state, diameter, density, n, dt,
+                   status, event_t, event_state):
+    """Advance particles [0, n) by dt seconds; finished ones get a status and event data
+    (time offset from the call's start, s; state at the event)."""
+    for i in prange(n):
+        status[i] = ALIVE
+        _advance_one(kind, prm, g, c, state, i, diameter[i], density[i], dt,
+                     status, event_t, event_state)
+
+
+@njit(parallel=True, cache=True)
+def gas_velocity_kernel(kind, prm, g, points, out):
+    """Gas velocity (m/s) at points (3, n) in m, into out (3, n)."""
+    for i in prange(points.shape[1]):
+        out[0, i], out[1, i], out[2, i] = flow_velocity(kind, prm, g, points[0, i],
+                                                        points[1, i], points[2, i])
+
+
+@njit(parallel=True, cache=True)
+def acceleration_kernel(kind, prm, g, c, state, diameter, density, out):
+    """dv/dt (m/s^2) of every force at particle states (6, n), into out (3, n)."""
+    for i in prange(state.shape[1]):
+        coef = particle_coefficients(diameter[i], density[i], c)
+        out[0, i], out[1, i], out[2, i] = _remainder(
+            kind, prm, g, coef, c, 0.0, state[0, i], state[1, i], state[2, i],
+            state[3, i], state[4, i], state[5, i])

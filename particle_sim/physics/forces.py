@@ -1,0 +1,153 @@
+"""The forces of thesis chapter 2 on a small sphere, in Cartesian vector form (SI units).
+
+With m_p = rho_p V_p, V_p = pi D^3 / 6, the effective inertia m_eff = (rho_p + C_m rho_f) V_p
+(virtual-mass reaction moved to the left, eq. 2.41, C_m = 0.5 when virtual mass is on) and the
+fluid's material derivative Du/Dt = (grad u) u (steady flow), the particle obeys
+
+    m_eff dv/dt = 3 pi mu D f (u - v)                    drag, eq. 2.20 (f: Stokes 1, eq. 2.23)
+                + (mu pi D^3 / 8) lap u                  Faxen, eq. 2.24
+                + C_m rho_f V_p Du/Dt                    virtual mass (fluid part), eq. 2.41
+                + rho_f V_p Du/Dt                        pressure gradient and shear, eq. 2.56-2.57
+                + 1.61 D^2 sqrt(mu rho_f / |w|) (u - v) x w   Saffman lift, eq. 2.48, w = curl u
+                + (rho_p - rho_f) V_p g                  gravity, buoyancy-corrected
+
+The hydrostatic part -rho_f g of eq. 2.57's pressure gradient is lumped with gravity (it is
+buoyancy), so each switch removes one physical effect. Magnus lift (eq. 2.45) needs the particle
+spin, which the thesis leaves out; so does this model.
+
+`force_constants` packs the scenario into a float64 array for the numba kernels;
+`particle_coefficients` turns it into the per-particle factors of each term; the engine calls
+`drag_rate` and `other_acceleration`, and `force_breakdown` reports each force in newtons.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .parameters import VIRTUAL_MASS_COEFFICIENT, Scenario
+
+# Layout of the constants array handed to the numba kernels.
+MU, RHO_F, C_M, DRAG, SCHILLER, FAXEN, PRESSURE, SAFFMAN, GRAVITY, GX, GY, GZ = range(12)
+N_CONSTANTS = 12
+
+FORCE_NAMES = ('drag', 'faxen', 'virtual_mass', 'pressure_gradient', 'saffman', 'gravity')
+
+
+def force_constants(sc: Scenario) -> np.ndarray:
+    """The scenario's gas properties, force switches and gravity vector as a float64 array."""
+    p = sc.params
+    c = np.zeros(N_CONSTANTS)
+    c[MU] = sc.viscosity
+    c[RHO_F] = sc.gas_density
+    c[C_M] = VIRTUAL_MASS_COEFFICIENT if p['forces.virtual_mass'] else 0.0
+    c[DRAG] = float(p['forces.drag'])
+    c[SCHILLER] = float(p['forces.drag_law'] == 'schiller_naumann')
+    c[FAXEN] = float(p['forces.faxen'])
+    c[PRESSURE] = float(p['forces.pressure_gradient'])
+    c[SAFFMAN] = float(p['forces.saffman'])
+    c[GRAVITY] = float(p['forces.gravity'])
+    c[GX:GZ + 1] = p['gravity']
+    return c
+
+
+@njit(cache=True)
+def particle_coefficients(diameter, density, c):
+    """Per-particle factors (SI): (1/tau_eff, Re_r per m/s, Faxen, fluid-acceleration, gravity,
+    Saffman) such that each term's acceleration is its factor times its vector."""
+    mu = c[MU]
+    rho_f = c[RHO_F]
+    rho_eff = density + c[C_M] * rho_f
+    inv_tau = c[DRAG] * 18.0 * mu / (rho_eff * diameter * diameter)
+    re_per_speed = rho_f * diameter / mu
+    faxen = c[FAXEN] * 0.75 * mu / rho_eff
+    fluid_acc = (c[C_M] + c[PRESSURE]) * rho_f / rho_eff
+    gravity = c[GRAVITY] * (density - rho_f) / rho_eff
+    saffman = c[SAFFMAN] * 1.61 * math.sqrt(mu * rho_f) * 6.0 / (math.pi * diameter * rho_eff)
+    return inv_tau, re_per_speed, faxen, fluid_acc, gravity, saffman
+
+
+@njit(cache=True)
+def drag_factor(re, schiller):
+    """f = C_D Re / 24: 1 (Stokes) or 1 + 0.15 Re^0.687 (Schiller-Naumann, eq. 2.23)."""
+    if schiller > 0.0 and re > 0.0:
+        return 1.0 + 0.15 * re**0.687
+    return 1.0
+
+
+@njit(cache=True)
+def drag_rate(coef, c, wx, wy, wz):
+    """f / tau_eff (1/s) for the slip velocity (wx, wy, wz) = u - v, m/s."""
+    speed = math.sqrt(wx * wx + wy * wy + wz * wz)
+    return coef[0] * drag_factor(coef[1] * speed, c[SCHILLER])
+
+
+@njit(cache=True)
+def other_acceleration(coef, c, sample, wx, wy, wz):
+    """Acceleration (m/s^2) of every force except drag; `sample` = (u, G row-major, lap u) SI,
+    (wx, wy, wz) = u - v."""
+    ux, uy, uz = sample[0], sample[1], sample[2]
+    g00, g01, g02 = sample[3], sample[4], sample[5]
+    g10, g11, g12 = sample[6], sample[7], sample[8]
+    g20, g21, g22 = sample[9], sample[10], sample[11]
+    ax = coef[2] * sample[12] + coef[4] * c[GX]
+    ay = coef[2] * sample[13] + coef[4] * c[GY]
+    az = coef[2] * sample[14] + coef[4] * c[GZ]
+    if coef[3] != 0.0:
+        ax += coef[3] * (g00 * ux + g01 * uy + g02 * uz)
+        ay += coef[3] * (g10 * ux + g11 * uy + g12 * uz)
+        az += coef[3] * (g20 * ux + g21 * uy + g22 * uz)
+    if coef[5] != 0.0:
+        ox = g21 - g12
+        oy = g02 - g20
+        oz = g10 - g01
+        norm = math.sqrt(math.sqrt(ox * ox + oy * oy + oz * oz))
+        if norm > 0.0:
+            k = coef[5] / norm
+            ax += k * (wy * oz - wz * oy)
+            ay += k * (wz * ox - wx * oz)
+            az += k * (wx * oy - wy * ox)
+    return ax, ay, az
+
+
+def force_breakdown(sc: Scenario, u: np.ndarray, grad: np.ndarray, lap: np.ndarray,
+                    velocity: np.ndarray, diameter: np.ndarray, density: np.ndarray
+                    ) -> dict[str, np.ndarray]:
+    """Each force of the module docstring, in newtons, at N particle states.
+
+    `u` (N,3) m/s, `grad` (N,3,3) 1/s, `lap` (N,3) 1/(m s): the gas at the particles;
+    `velocity` (N,3) m/s, `diameter`, `density` (N,) m and kg/m^3. Switched-off forces are zero.
+    Also returns 're_r' (N,), the relative Reynolds number (eq. 2.22), and 'acceleration' (N,3),
+    dv/dt. The virtual-mass force is the full C_m rho_f V_p (Du/Dt - dv/dt) of eq. 2.41.
+    """
+    c = force_constants(sc)
+    n = len(diameter)
+    d = np.broadcast_to(np.asarray(diameter, float), (n,))
+    rho_p = np.broadcast_to(np.asarray(density, float), (n,))
+    volume = math.pi * d**3 / 6.0
+    rho_f, mu = c[RHO_F], c[MU]
+    slip = u - velocity
+    re = rho_f * d * np.linalg.norm(slip, axis=1) / mu
+    f = np.where(c[SCHILLER] > 0, 1.0 + 0.15 * re**0.687, 1.0)
+    du_dt = np.einsum('nij,nj->ni', grad, u)
+    vort = np.stack([grad[:, 2, 1] - grad[:, 1, 2], grad[:, 0, 2] - grad[:, 2, 0],
+                     grad[:, 1, 0] - grad[:, 0, 1]], axis=1)
+    vnorm = np.linalg.norm(vort, axis=1)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        saff_k = np.where(vnorm > 0, 1.61 * d**2 * np.sqrt(mu * rho_f / vnorm), 0.0)
+    forces = {
+        'drag': c[DRAG] * (3 * math.pi * mu * d * f)[:, None] * slip,
+        'faxen': c[FAXEN] * (mu * math.pi * d**3 / 8)[:, None] * lap,
+        'pressure_gradient': c[PRESSURE] * (rho_f * volume)[:, None] * du_dt,
+        'saffman': c[SAFFMAN] * saff_k[:, None] * np.cross(slip, vort),
+        'gravity': c[GRAVITY] * ((rho_p - rho_f) * volume)[:, None] * c[GX:GZ + 1],
+    }
+    vm_fluid = (c[C_M] * rho_f * volume)[:, None] * du_dt
+    m_eff = (rho_p + c[C_M] * rho_f) * volume
+    accel = (sum(forces.values()) + vm_fluid) / m_eff[:, None]
+    forces['virtual_mass'] = (c[C_M] * rho_f * volume)[:, None] * (du_dt - accel)
+    forces['re_r'] = re
+    forces['acceleration'] = accel
+    return forces
