@@ -1,0 +1,101 @@
+"""Rerun recordings: RerunRecorder and mcap_to_rrd, checked with `rerun rrd verify|print`."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from test_recording_mcap import RERUN, write_bag
+
+from particle_sim.recording.mcap_writer import RecordingError
+from particle_sim.recording.rerun_recorder import RerunRecorder, diameter_colours, mcap_to_rrd
+
+ENTITIES = (
+    "/chamber",
+    "/world/particles",
+    "/world/trails",
+    "/world/wall_impacts",
+    "/stats/live",
+    "/stats/impacts",
+    "/stats/confinement",
+)
+
+
+def rrd_entities(path: Path) -> dict[str, str]:
+    """`rerun rrd verify` must pass; returns entity -> its chunk lines of `rerun rrd print`."""
+    verify = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+    printed = subprocess.run([RERUN, "rrd", "print", str(path)], capture_output=True, text=True)
+    assert printed.returncode == 0, printed.stderr
+    entities: dict[str, str] = {}
+    for line in printed.stdout.splitlines():
+        if line.startswith("Chunk(") and " - /" in line:
+            entity, _, columns = line.split(" - ", 1)[1].partition(" - ")
+            entities[entity] = entities.get(entity, "") + columns
+    return entities
+
+
+def test_recorder_writes_every_entity(tmp_path: Path) -> None:
+    path = tmp_path / "run.rrd"
+    rng = np.random.default_rng(1)
+    with RerunRecorder(path, chamber_radius=0.1, chamber_length=0.5, kind="bv") as rec:
+        trail = []
+        for k in range(4):
+            t, n = 0.05 * k, 100 - 10 * k
+            positions = rng.uniform(-0.05, 0.05, (n, 3)) + [0, 0, 0.25]
+            rec.log_particles(t, positions, 10 ** rng.uniform(-6, -4, n), np.arange(n))
+            trail.append(positions[0])
+            rec.log_trails(t, [np.array(trail)] if k else [])
+            rec.log_impacts(t, [[0.1, 0.0, 0.1 * k]], [2e-5])
+            rec.log_scalars(t, n, k + 1, 1 - (k + 1) / 100)
+        rec.log_particles(0.2, positions, np.full(n, 1e-5), np.arange(n), colour_by="id")
+        rec.log_scalar_series(np.array([0.25, 0.3]), [50, 40], [5, 6], [0.95, 0.94])
+    rec.close()  # idempotent
+    rec.log_particles(1.0, positions, np.full(n, 1e-5), np.arange(n))  # ignored after close
+    assert rr.get_global_data_recording() is None, "must not create or use the global stream"
+    entities = rrd_entities(path)
+    for entity in ENTITIES:
+        assert entity in entities, sorted(entities)
+    assert "LineStrips3D:strips" in entities["/chamber"]
+    assert "Points3D:positions" in entities["/world/particles"]
+    assert "particle_id" in entities["/world/particles"]
+    assert "Scalars:scalars" in entities["/stats/confinement"]
+
+
+def test_unwritable_rrd_path_raises(tmp_path: Path) -> None:
+    path = tmp_path / "missing" / "run.rrd"
+    with pytest.raises(RecordingError, match="missing"):
+        RerunRecorder(path, chamber_radius=0.1, chamber_length=0.5, kind="srm")
+
+
+def test_colour_map_is_fixed_and_monotone() -> None:
+    d = np.array([1e-7, 1e-6, 1e-5, 1e-4, 1e-3])
+    colours = diameter_colours(d)
+    assert np.array_equal(colours[0], colours[1]) and np.array_equal(colours[3], colours[4])
+    assert np.array_equal(diameter_colours(d[2:3]), colours[2:3]), "same size, same colour"
+    assert colours.dtype == np.uint8 and colours[3].sum() > colours[2].sum() > colours[1].sum()
+
+
+def test_mcap_to_rrd(tmp_path: Path) -> None:
+    bag = tmp_path / "run.mcap"
+    write_bag(bag)
+    rrd = tmp_path / "run.rrd"
+    assert mcap_to_rrd(bag, rrd) == 5  # chamber size and kind from the bag's metadata
+    entities = rrd_entities(rrd)
+    for entity in ENTITIES:
+        assert entity in entities, sorted(entities)
+    explicit = tmp_path / "explicit.rrd"
+    assert mcap_to_rrd(bag, explicit, chamber_radius=0.2, chamber_length=1.0, kind="srm") == 5
+    rrd_entities(explicit)
+
+
+def test_mcap_to_rrd_without_parameters_says_what_is_missing(tmp_path: Path) -> None:
+    from particle_sim.recording.mcap_writer import McapRecorder
+
+    bag = tmp_path / "bare.mcap"
+    McapRecorder(bag).close()
+    with pytest.raises(ValueError, match="particle_sim.parameters"):
+        mcap_to_rrd(bag, tmp_path / "bare.rrd")
