@@ -1,0 +1,178 @@
+"""`particle-sim demo` (what `make run` runs): the node on the BV reference case, the thesis
+Fig. 5-4 particles injected over ROS, a summary, and the recordings of the run.
+
+The node runs as its own process, as `ros2 run` starts it, on localhost discovery and a random
+ROS_DOMAIN_ID (so it neither meets nor disturbs other graphs). The BV reference run lasts about
+0.07 s of simulated time, so the default real-time factor 0.02 stretches it to a few seconds of
+wall time, slow enough to watch in RViz or Rerun while it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from datetime import datetime
+from pathlib import Path
+
+from .inject_cmd import publish_request
+
+REPO = Path(__file__).resolve().parents[2]
+PARAMS = 'bv_reference.yaml'
+NODE = 'particle_sim'
+TERMINAL = ('wall_impact', 'headwall', 'exit', 'invalid')
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        'demo', help='run the node on the BV reference case with the Fig. 5-4 particles',
+        description='Start the node on msg_configs/bv_reference.yaml, inject the thesis Fig. 5-4 '
+        'particles (1, 25, 50 um from r/a = 0.1, 0.5, 0.9) and a log-uniform 1-50 um spread, '
+        'run until every particle is done, and record the run to MCAP and Rerun.')
+    p.add_argument('--real-time-factor', type=float, default=0.02,
+                   help='simulated seconds per wall second (default 0.02)')
+    p.add_argument('--max-sim-time', type=float, default=0.5, metavar='S',
+                   help='stop after this much simulated time (default 0.5 s)')
+    p.add_argument('--timeout', type=float, default=120.0, metavar='S',
+                   help='stop after this much wall time (default 120 s)')
+    p.add_argument('--out', type=Path, default=Path('runs'),
+                   help='directory for runs/<timestamp>/ (default runs)')
+    p.add_argument('--no-record', action='store_true', help='do not write MCAP/Rerun files')
+    p.set_defaults(func=run)
+
+
+def config_path(*parts: str) -> Path:
+    """A file of msg_configs/: from the source tree, else from the installed package share."""
+    local = REPO.joinpath('msg_configs', *parts)
+    if local.exists():
+        return local
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory('particle_sim'), 'msg_configs', *parts)
+
+
+def node_command() -> list[str]:
+    """The node executable as `ros2 run particle_sim particle_sim_node` finds it (the ament
+    index), else the console script installed beside this Python."""
+    try:
+        from ament_index_python.packages import get_package_prefix
+
+        exe = Path(get_package_prefix('particle_sim'), 'lib', 'particle_sim', 'particle_sim_node')
+        if exe.exists():
+            return [str(exe)]
+    except (LookupError, OSError, ValueError):
+        pass
+    return [str(Path(sys.executable).with_name('particle_sim_node'))]
+
+
+class _Watcher:
+    """Collects the node's events and simulation time."""
+
+    def __init__(self, node) -> None:
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import String
+
+        self.injected = 0
+        self.outcomes: Counter[str] = Counter()
+        self.rejected: list[dict] = []
+        self.fig: list[dict] = []
+        self.t = 0.0
+        node.create_subscription(String, f'/{NODE}/events', self.on_event, 1000)
+        node.create_subscription(Clock, '/clock', self.on_clock, 10)
+
+    def on_event(self, msg) -> None:
+        event = json.loads(msg.data)
+        kind = event['type']
+        if kind == 'injected':
+            self.injected += event['count']
+        elif kind == 'rejected':
+            self.rejected.append(event)
+        elif kind in TERMINAL:
+            self.outcomes[kind] += 1
+            if event['label'].startswith('fig5-4'):
+                self.fig.append(event)
+
+    def on_clock(self, msg) -> None:
+        self.t = msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+    @property
+    def done(self) -> int:
+        return sum(self.outcomes.values())
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def run(args: argparse.Namespace) -> int:
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    domain = random.randint(1, 100)
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain))
+    ros_args = ['--ros-args', '--params-file', str(config_path(PARAMS)),
+                '-p', f'real_time_factor:={float(args.real_time_factor)!r}']
+    run_dir = None
+    if not args.no_record:
+        run_dir = (args.out / datetime.now().strftime('%Y%m%d-%H%M%S')).resolve()
+        run_dir.mkdir(parents=True, exist_ok=True)
+        ros_args += ['-p', f'record.mcap:={run_dir / "run.mcap"}',
+                     '-p', f'record.rrd:={run_dir / "run.rrd"}']
+    print(f'starting the node (ROS_DOMAIN_ID={domain}, localhost only, real-time factor '
+          f'{args.real_time_factor})')
+    proc = subprocess.Popen(node_command() + ros_args)
+    rclpy.init()
+    try:
+        node = rclpy.create_node('particle_sim_demo', start_parameter_services=False)
+        watcher = _Watcher(node)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        publisher = node.create_publisher(String, f'/{NODE}/inject', qos)
+        for path in sorted(config_path('demo_requests').glob('*.yaml')):
+            if not publish_request(node, publisher, path.read_text(), wait=30.0):
+                print('the node did not come up within 30 s', file=sys.stderr)
+                return 1
+            print(f'injected {path.name}')
+        deadline = time.monotonic() + args.timeout
+        while (proc.poll() is None and time.monotonic() < deadline
+               and watcher.t < args.max_sim_time
+               and (watcher.injected == 0 or watcher.done < watcher.injected)):
+            rclpy.spin_once(node, timeout_sec=0.1)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        _stop(proc)
+    _summary(watcher, run_dir)
+    return 0 if proc.returncode == 0 else 1
+
+
+def _summary(w: _Watcher, run_dir: Path | None) -> None:
+    exits, wall = w.outcomes['exit'], w.outcomes['wall_impact']
+    print(f'\nsimulated {w.t:.4f} s')
+    print(f'injected {w.injected}, wall impacts {wall}, exits {exits}, headwall '
+          f'{w.outcomes["headwall"]}, still live {w.injected - w.done}'
+          + (f', rejected requests {len(w.rejected)}' if w.rejected else ''))
+    if w.injected:
+        print(f'confinement fraction (exited without hitting the wall): {exits / w.injected:.3f}')
+    if w.fig:
+        print('\nFig. 5-4 particles:  label             D (um)  outcome       t (s)   r/a    z/a')
+        for e in sorted(w.fig, key=lambda e: (e['label'], e['diameter'])):
+            print(f'{"":20} {e["label"]:17} {1e6 * e["diameter"]:6.1f}  {e["type"]:12} '
+                  f'{e["t"]:7.4f} {e["r_over_a"]:6.3f} {e["z_over_a"]:6.3f}')
+    if run_dir is not None:
+        print(f'\nrecordings in {run_dir}:')
+        for name in ('run.rrd', 'run.mcap'):
+            path = run_dir / name
+            if path.exists():
+                print(f'  rerun {path}')
