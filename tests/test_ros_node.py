@@ -1,0 +1,354 @@
+"""The node as a user meets it: the colcon-installed `particle_sim_node` in its own process,
+driven over topics, services and parameters from this test's rclpy node."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from conftest import REPO, install_env
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
+
+from particle_sim.engine.simulation import Simulation
+from particle_sim.physics.parameters import scenario
+from particle_sim.physics.params_file import read_params_file
+from particle_sim.ros.messages import CLOUD_FIELDS, cloud_to_arrays
+
+# lark (imported by rosidl's parser for the parameter services' type descriptions) imports the
+# deprecated sre_* modules of Python 3.11.
+pytestmark = [pytest.mark.ros,
+              pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")]
+
+RTF = 0.05
+A, L = 0.1, 0.5  # BV reference chamber radius and length, m
+TERMINAL = {'wall_impact', 'headwall', 'exit'}
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Client:
+    """The test's side of the graph: publishers, subscriptions and service clients."""
+
+    def __init__(self) -> None:
+        self.node = rclpy.create_node('particle_sim_test')
+        self.events: list[dict] = []
+        self.cloud: PointCloud2 | None = None
+        self.clock: list[tuple[float, float]] = []
+        n = self.node
+        n.create_subscription(String, '/particle_sim/events', self.on_event,
+                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        n.create_subscription(PointCloud2, '/particle_sim/particles', self.on_cloud, 5)
+        n.create_subscription(Clock, '/clock', self.on_clock, 10)
+        self.inject = n.create_publisher(String, '/particle_sim/inject', RELIABLE)
+        self.inject_cloud = n.create_publisher(PointCloud2, '/particle_sim/inject_cloud', RELIABLE)
+        self.clicked = n.create_publisher(PointStamped, '/clicked_point', RELIABLE)
+        self.reset = n.create_client(Trigger, '/particle_sim/reset')
+        self.clear = n.create_client(Trigger, '/particle_sim/clear')
+        self.pause = n.create_client(SetBool, '/particle_sim/pause')
+        self.set_parameters = n.create_client(SetParameters, '/particle_sim/set_parameters')
+
+    def on_event(self, msg: String) -> None:
+        self.events.append(json.loads(msg.data))
+
+    def on_cloud(self, msg: PointCloud2) -> None:
+        self.cloud = msg
+
+    def on_clock(self, msg: Clock) -> None:
+        self.clock.append((time.monotonic(), msg.clock.sec + 1e-9 * msg.clock.nanosec))
+
+    def spin_until(self, predicate, timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+            if predicate():
+                return True
+        return False
+
+    def spin_for(self, seconds: float) -> None:
+        self.spin_until(lambda: False, seconds)
+
+    def call(self, client, request, timeout: float = 10.0):
+        assert client.wait_for_service(timeout_sec=timeout)
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout)
+        return future.result()
+
+    def labelled(self, label: str, types=None) -> list[dict]:
+        return [e for e in self.events
+                if e.get('label') == label and (types is None or e['type'] in types)]
+
+    def send(self, text: str) -> None:
+        self.inject.publish(String(data=text))
+
+    def sim_time(self) -> float:
+        return self.clock[-1][1] if self.clock else -1.0
+
+    def set_param(self, name: str, value):
+        msg = Parameter(name, value=value).to_parameter_msg()
+        req = SetParameters.Request(parameters=[ParameterMsg(name=msg.name, value=msg.value)])
+        return self.call(self.set_parameters, req).results[0]
+
+
+@pytest.fixture(scope='module')
+def node_process(colcon_install, ros_env):
+    exe = colcon_install / 'particle_sim' / 'lib' / 'particle_sim' / 'particle_sim_node'
+    params = colcon_install / 'particle_sim' / 'share' / 'particle_sim' / 'msg_configs' / \
+        'bv_reference.yaml'
+    proc = subprocess.Popen(
+        [str(exe), '--ros-args', '--params-file', str(params), '-p', f'real_time_factor:={RTF}',
+         '-p', 'forces.gravity:=false'],
+        env=install_env(colcon_install, ros_env), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+    yield proc
+    proc.send_signal(2)
+    out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out, out
+
+
+@pytest.fixture(scope='module')
+def client(node_process):
+    rclpy.init()
+    c = Client()
+    assert c.spin_until(lambda: c.cloud is not None and c.inject.get_subscription_count() > 0,
+                        30.0), 'the node did not come up'
+    yield c
+    c.node.destroy_node()
+    rclpy.shutdown()
+
+
+@pytest.fixture
+def fresh(client):
+    """A reset, running node with the test's parameters, and an empty event log."""
+    client.call(client.pause, SetBool.Request(data=False))
+    client.call(client.reset, Trigger.Request())
+    client.events.clear()
+    client.cloud = None
+    return client
+
+
+def _cloud(points: dict[str, np.ndarray], frame: str = 'chamber') -> PointCloud2:
+    names = list(points)
+    dtype = np.dtype({'names': names, 'formats': ['<f4'] * len(names),
+                      'offsets': [4 * i for i in range(len(names))], 'itemsize': 4 * len(names)})
+    k = len(points[names[0]])
+    arr = np.zeros(k, dtype)
+    for name in names:
+        arr[name] = points[name]
+    msg = PointCloud2(height=1, width=k, point_step=dtype.itemsize, row_step=dtype.itemsize * k,
+                      is_dense=True, is_bigendian=False)
+    msg.header.frame_id = frame
+    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                  for i, n in enumerate(names)]
+    msg.data = arr.tobytes()
+    return msg
+
+
+def _live(c: Client) -> dict[str, np.ndarray]:
+    return cloud_to_arrays(c.cloud)
+
+
+def test_installed_executable_runs_on_the_venv_python(colcon_install):
+    exe = colcon_install / 'particle_sim' / 'lib' / 'particle_sim' / 'particle_sim_node'
+    shebang = exe.read_text().splitlines()[0]
+    assert shebang.startswith('#!') and '.venv/bin/python' in shebang
+
+
+def test_cloud_layout_and_positions_inside_the_chamber(fresh):
+    fresh.send('{count: 50, position: {r: 0.5, z: 1.0}, spread: {r: 0.6, theta: 6.283, '
+               'z: 1.0}, label: layout}')
+    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 50)
+    msg = fresh.cloud
+    assert [(f.name, f.offset, f.datatype, f.count) for f in msg.fields] == [
+        (name, 4 * i, t, 1) for i, (name, t) in enumerate(CLOUD_FIELDS)]
+    assert (msg.height, msg.point_step, msg.row_step) == (1, 32, 32 * 50)
+    assert msg.is_dense and not msg.is_bigendian and msg.header.frame_id == 'chamber'
+    p = _live(fresh)
+    assert np.all(np.hypot(p['x'], p['y']) < A) and np.all((p['z'] > 0) & (p['z'] < L))
+    assert np.all(p['diameter'] == np.float32(25e-6))
+    injected = fresh.labelled('layout', {'injected'})[0]
+    assert sorted(p['id']) == list(range(injected['first_id'], injected['last_id'] + 1))
+
+
+def test_particles_move_as_the_flow_says(fresh):
+    """Inner vortex (r/a = 0.3 < 1/sqrt 2): swirl with the sign of u_theta, axial flow to +z."""
+    sim = Simulation(scenario(read_params_file(REPO / 'msg_configs' / 'bv_reference.yaml')))
+    u_theta = sim.gas_velocity(np.array([[0.3 * A, 0.0, 0.25]]))[0, 1]  # at theta = 0: u_y
+    fresh.send('{count: 20, position: {r: 0.3, z: 2.0}, spread: {theta: 6.283}, '
+               'diameter: 1.0e-6, label: flow}')
+    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 20)
+    first = _live(fresh)
+    t0 = fresh.sim_time()
+    assert fresh.spin_until(lambda: fresh.sim_time() > t0 + 0.003)
+    later = _live(fresh)
+    common, i0, i1 = np.intersect1d(first['id'], later['id'], return_indices=True)
+    assert len(common) >= 10
+    momentum = later['x'] * later['vy'] - later['y'] * later['vx']
+    assert np.all(np.sign(momentum) == np.sign(u_theta))
+    dtheta = np.angle(np.exp(1j * (np.arctan2(later['y'][i1], later['x'][i1])
+                                   - np.arctan2(first['y'][i0], first['x'][i0]))))
+    assert np.all(np.sign(dtheta) == np.sign(u_theta))
+    assert np.all(later['z'][i1] > first['z'][i0])
+    assert np.all(later['vz'] > 0)
+
+
+def test_every_injected_particle_gets_one_final_event(fresh):
+    fresh.send('{count: 20, position: {r: 0.5, z: 0.5}, spread: {r: 0.8, theta: 6.283}, '
+               'diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}, label: fate}')
+    assert fresh.spin_until(lambda: len(fresh.labelled('fate', TERMINAL)) >= 20, 30.0)
+    injected = fresh.labelled('fate', {'injected'})
+    assert [e['count'] for e in injected] == [20]
+    ids = sorted(e['id'] for e in fresh.labelled('fate', TERMINAL))
+    assert ids == list(range(injected[0]['first_id'], injected[0]['last_id'] + 1))
+    for e in fresh.labelled('fate', TERMINAL):
+        assert {'t', 'x', 'y', 'z', 'r_over_a', 'z_over_a', 'diameter'} <= set(e)
+        if e['type'] == 'exit':
+            assert e['z_over_a'] == pytest.approx(L / A)
+
+
+BAD_REQUESTS = [
+    ('{count: [', ''),
+    ('colour: red', 'colour'),
+    ('diameter: -1.0e-6', 'diameter'),
+    ('diameter: .nan', 'diameter'),
+    ('position: {r: 1.5}', 'position.r'),
+    ('count: 100000000', 'count'),
+]
+
+
+def test_bad_requests_are_rejected_naming_the_field(fresh):
+    for text, _ in BAD_REQUESTS:
+        fresh.send(text)
+    rejected = lambda: [e for e in fresh.events if e['type'] == 'rejected']  # noqa: E731
+    assert fresh.spin_until(lambda: len(rejected()) == len(BAD_REQUESTS))
+    assert [e['field'] for e in rejected()] == [field for _, field in BAD_REQUESTS]
+    assert all(e['reason'] for e in rejected())
+    assert not [e for e in fresh.events if e['type'] == 'injected']
+    fresh.send('{count: 2, label: alive}')
+    assert fresh.spin_until(lambda: fresh.labelled('alive', {'injected'}))
+
+
+def test_clicked_point_injects_the_default_particle(fresh):
+    point = PointStamped()
+    point.header.frame_id = 'chamber'
+    point.point.x, point.point.y, point.point.z = 0.05, 0.0, 0.2
+    fresh.clicked.publish(point)
+    assert fresh.spin_until(lambda: fresh.labelled('clicked_point', {'injected'}))
+    assert fresh.labelled('clicked_point', {'injected'})[0]['count'] == 1
+    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 1)
+    assert _live(fresh)['diameter'][0] == np.float32(25e-6)
+    point.header.frame_id = 'map'
+    fresh.clicked.publish(point)
+    point.header.frame_id = 'chamber'
+    point.point.x = 0.2
+    fresh.clicked.publish(point)
+    assert fresh.spin_until(lambda: len([e for e in fresh.events if e['type'] == 'rejected']) == 2)
+    assert [e['field'] for e in fresh.events if e['type'] == 'rejected'] == [
+        'header.frame_id', 'point']
+
+
+def test_inject_cloud(fresh):
+    k = 10
+    points = {'x': np.linspace(-0.05, 0.05, k), 'y': np.zeros(k), 'z': np.full(k, 0.1),
+              'diameter': np.full(k, 10e-6)}
+    fresh.inject_cloud.publish(_cloud(points))
+    assert fresh.spin_until(lambda: fresh.labelled('inject_cloud', {'injected'}))
+    assert fresh.labelled('inject_cloud', {'injected'})[0]['count'] == k
+    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == k)
+    assert np.allclose(_live(fresh)['diameter'], 10e-6)
+    short = _cloud(points)
+    short.data = short.data[:-4]
+    fresh.inject_cloud.publish(short)
+    fresh.inject_cloud.publish(_cloud({'x': points['x'], 'y': points['y']}))
+    fresh.inject_cloud.publish(_cloud(dict(points, x=np.full(k, 0.2))))
+    fresh.inject_cloud.publish(_cloud(points, frame='map'))
+    rejected = lambda: [e['field'] for e in fresh.events if e['type'] == 'rejected']  # noqa: E731
+    assert fresh.spin_until(lambda: len(rejected()) == 4)
+    assert rejected() == ['data', 'z', 'x, y', 'header.frame_id']
+
+
+def test_pause_clear_and_reset(fresh):
+    fresh.send('{count: 5, position: {r: 0.3, z: 1.0}, label: services}')
+    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 5)
+    assert fresh.call(fresh.pause, SetBool.Request(data=True)).success
+    fresh.spin_for(0.3)
+    t_paused = fresh.sim_time()
+    fresh.spin_for(0.5)
+    assert fresh.sim_time() == t_paused
+    frozen = _live(fresh)
+    assert fresh.cloud.width == 5
+    assert fresh.call(fresh.pause, SetBool.Request(data=False)).success
+    assert fresh.spin_until(lambda: fresh.sim_time() > t_paused + 0.005)
+    assert not np.array_equal(_live(fresh)['z'], frozen['z'])
+    assert fresh.call(fresh.clear, Trigger.Request()).success
+    assert fresh.spin_until(lambda: fresh.cloud.width == 0)
+    t_clear = fresh.sim_time()
+    assert fresh.spin_until(lambda: fresh.sim_time() > t_clear)
+    assert fresh.call(fresh.reset, Trigger.Request()).success
+    assert fresh.spin_until(lambda: fresh.sim_time() < t_clear)
+    assert fresh.sim_time() < 0.01
+
+
+def _clock_ratio(c: Client, seconds: float) -> float:
+    c.clock.clear()
+    c.spin_for(seconds)
+    (w0, t0), (w1, t1) = c.clock[0], c.clock[-1]
+    return (t1 - t0) / (w1 - w0)
+
+
+def test_clock_advances_at_the_real_time_factor(fresh):
+    assert _clock_ratio(fresh, 2.0) == pytest.approx(RTF, rel=0.3)
+
+
+def test_runtime_parameters(fresh):
+    result = fresh.set_param('real_time_factor', 0.1)
+    assert result.successful, result.reason
+    try:
+        assert _clock_ratio(fresh, 1.5) == pytest.approx(0.1, rel=0.3)
+    finally:
+        assert fresh.set_param('real_time_factor', RTF).successful
+    assert fresh.set_param('forces.gravity', True).successful
+    assert fresh.set_param('forces.gravity', False).successful
+    refused = fresh.set_param('chamber_radius', 0.2)
+    assert not refused.successful
+    assert 'chamber_radius' in refused.reason and 'restart the node' in refused.reason
+    negative = fresh.set_param('publish_rate', -1.0)
+    assert not negative.successful and negative.reason
+    wrong_type = fresh.set_param('publish_rate', 30)
+    assert not wrong_type.successful
+    assert not fresh.set_param('forces.drag_law', 'newton').successful
+    assert _clock_ratio(fresh, 1.0) == pytest.approx(RTF, rel=0.3)
+
+
+def test_inject_command_publishes_a_request_file(fresh, colcon_install, ros_env, tmp_path):
+    request = tmp_path / 'request.yaml'
+    request.write_text('count: 3\nposition: {r: 0.2, z: 0.5}\nlabel: from-cli\n')
+    exe = colcon_install / 'particle_sim' / 'lib' / 'particle_sim' / 'particle-sim'
+    done = subprocess.run([str(exe), 'inject', str(request), '--wait', '10'],
+                          env=install_env(colcon_install, ros_env), capture_output=True,
+                          text=True, timeout=30)
+    assert done.returncode == 0, done.stderr
+    assert fresh.spin_until(lambda: fresh.labelled('from-cli', {'injected'}))
+    assert fresh.labelled('from-cli', {'injected'})[0]['count'] == 3
+
+
+def test_node_reports_no_nan_positions_and_finite_events(fresh):
+    fresh.send('{count: 100, position: {r: 0.5, z: 0.01}, spread: {r: 0.9, theta: 6.283}, '
+               'diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}, label: many}')
+    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 100)
+    fresh.spin_for(0.5)
+    p = _live(fresh)
+    assert all(np.all(np.isfinite(p[n])) for n in ('x', 'y', 'z', 'vx', 'vy', 'vz'))
+    assert all(math.isfinite(e['x']) for e in fresh.labelled('many', TERMINAL))
