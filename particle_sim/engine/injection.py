@@ -61,8 +61,6 @@ def sample_request(req: InjectionRequest, sc: Scenario, rng: np.random.Generator
     vel = req.velocity
     if vel.kind == 'fluid':
         velocities = gas_velocity(positions)
-    elif vel.kind == 'axial':
-        velocities = np.tile([0.0, 0.0, vel.value], (req.count, 1))
-    else:
-        velocities = np.tile([vel.vx, vel.vy, vel.vz], (req.count, 1))
+    else:  # 'vector' or 'axial' (v = (0, 0, w))
+        velocities = np.tile(vel.vector, (req.count, 1))
     return positions, velocities, diameters, np.full(req.count, density)

@@ -106,39 +106,64 @@ def _phi(z):
 
 
 @njit(cache=True)
-def _remainder(kind, prm, g, coef, c, lam, x, y, z, vx, vy, vz):
-    """N(x, v) of the module docstring, m/s^2."""
-    if g[FULL_FORCES] != 0.0:
-        smp = flow_sample(kind, prm, g, x, y, z)
-        ux, uy, uz = smp[0], smp[1], smp[2]
-        wx, wy, wz = ux - vx, uy - vy, uz - vz
-        ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
-    else:
+def _remainder(kind, prm, g, coef, c, lam, blend, x, y, z, vx, vy, vz):
+    """N(x, v) of the module docstring, m/s^2. The slip-dependent terms (drag factor, Saffman)
+    see the slip blend * (u - v) + (1 - blend) * w_eq, w_eq the asymptotic equilibrium slip
+    of a stiff particle (see `etd_step`)."""
+    if g[FULL_FORCES] == 0.0:  # Stokes drag and gravity only: nothing depends on the slip
         ux, uy, uz = flow_velocity(kind, prm, g, x, y, z)
-        wx, wy, wz = ux - vx, uy - vy, uz - vz
         k = coef[4] * c[GRAVITY]
-        ax, ay, az = k * c[GX], k * c[GY], k * c[GZ]
-    dl = drag_rate(coef, c, wx, wy, wz) - lam
+        return (lam * ux + k * c[GX], lam * uy + k * c[GY], lam * uz + k * c[GZ])
+    smp = flow_sample(kind, prm, g, x, y, z)
+    ux, uy, uz = smp[0], smp[1], smp[2]
+    wx, wy, wz = ux - vx, uy - vy, uz - vz
+    if blend < 1.0:
+        # u - v = (Du/Dt - a_other) / lambda to first order in 1/lambda (Saffman left out)
+        k_fluid = 1.0 - coef[3]
+        k_grav = coef[4] * c[GRAVITY]
+        ex = (k_fluid * (smp[3] * ux + smp[4] * uy + smp[5] * uz) - coef[2] * smp[12]
+              - k_grav * c[GX]) / lam
+        ey = (k_fluid * (smp[6] * ux + smp[7] * uy + smp[8] * uz) - coef[2] * smp[13]
+              - k_grav * c[GY]) / lam
+        ez = (k_fluid * (smp[9] * ux + smp[10] * uy + smp[11] * uz) - coef[2] * smp[14]
+              - k_grav * c[GZ]) / lam
+        mx = blend * wx + (1.0 - blend) * ex
+        my = blend * wy + (1.0 - blend) * ey
+        mz = blend * wz + (1.0 - blend) * ez
+    else:
+        mx, my, mz = wx, wy, wz
+    ax, ay, az = other_acceleration(coef, c, smp, mx, my, mz)
+    dl = drag_rate(coef, c, mx, my, mz) - lam
     return lam * ux + dl * wx + ax, lam * uy + dl * wy + ay, lam * uz + dl * wz + az
 
 
 @njit(cache=True)
 def etd_step(kind, prm, g, coef, c, lam, h, x, y, z, vx, vy, vz):
-    """One ETDRK4 step of length h (s) from (x, v) with the drag rate frozen at lam (1/s)."""
+    """One ETDRK4 step of length h (s) from (x, v); lam (1/s) is the drag rate at the start.
+
+    The explicit slip-dependent terms (the drag-factor correction (lambda(u - v) - lam)(u - v)
+    and Saffman lift) are fourth-order accurate when lam h is small. For a stiff particle
+    (lam h >> 1) the stage slips are not accurate to the O(1/lam) equilibrium slip, and these
+    terms (the Schiller–Naumann factor is not smooth at zero slip) then drive the slip to a wrong
+    value. They are therefore evaluated at the slip blend * (u - v) + (1 - blend) * w_eq,
+    blend = 1 / (1 + (lam h / 2)^8), where w_eq = (Du/Dt - a_other) / lam is the equilibrium
+    slip of a stiff particle at the stage's position (first order in 1/lam).
+    """
+    blend = 1.0 / (1.0 + (0.5 * lam * h) ** 8)
     e2, a1, a2, _, _ = _phi(-0.5 * lam * h)
     e1, p1, p2, p3, p4 = _phi(-lam * h)
     hh = 0.5 * h
     cx, cv = hh * hh * a2, hh * a1  # half-step weights of N in x and v
-    n1x, n1y, n1z = _remainder(kind, prm, g, coef, c, lam, x, y, z, vx, vy, vz)
+    n1x, n1y, n1z = _remainder(kind, prm, g, coef, c, lam, blend, x, y, z, vx, vy, vz)
     bx, by, bz = x + hh * a1 * vx, y + hh * a1 * vy, z + hh * a1 * vz
     xa, ya, za = bx + cx * n1x, by + cx * n1y, bz + cx * n1z
     vax, vay, vaz = e2 * vx + cv * n1x, e2 * vy + cv * n1y, e2 * vz + cv * n1z
-    n2x, n2y, n2z = _remainder(kind, prm, g, coef, c, lam, xa, ya, za, vax, vay, vaz)
-    n3x, n3y, n3z = _remainder(kind, prm, g, coef, c, lam,
+    n2x, n2y, n2z = _remainder(kind, prm, g, coef, c, lam, blend, xa, ya, za, vax, vay, vaz)
+    n3x, n3y, n3z = _remainder(kind, prm, g, coef, c, lam, blend,
                                bx + cx * n2x, by + cx * n2y, bz + cx * n2z,
                                e2 * vx + cv * n2x, e2 * vy + cv * n2y, e2 * vz + cv * n2z)
     mx, my, mz = 2.0 * n3x - n1x, 2.0 * n3y - n1y, 2.0 * n3z - n1z
-    n4x, n4y, n4z = _remainder(kind, prm, g, coef, c, lam,
+    n4x, n4y, n4z = _remainder(kind, prm, g, coef, c, lam, blend,
                                xa + hh * a1 * vax + cx * mx, ya + hh * a1 * vay + cx * my,
                                za + hh * a1 * vaz + cx * mz,
                                e2 * vax + cv * mx, e2 * vay + cv * my, e2 * vaz + cv * mz)
@@ -151,6 +176,12 @@ def etd_step(kind, prm, g, coef, c, lam, h, x, y, z, vx, vy, vz):
             e1 * vx + h * (w1v * n1x + w23v * (n2x + n3x) + w4v * n4x),
             e1 * vy + h * (w1v * n1y + w23v * (n2y + n3y) + w4v * n4y),
             e1 * vz + h * (w1v * n1z + w23v * (n2z + n3z) + w4v * n4z))
+
+
+@njit(cache=True)
+def _step_from(kind, prm, g, coef, c, lam, h, s):
+    """etd_step from the state array s (6,)."""
+    return etd_step(kind, prm, g, coef, c, lam, h, s[0], s[1], s[2], s[3], s[4], s[5])
 
 
 @njit(cache=True)
@@ -180,7 +211,7 @@ def _locate(kind, prm, g, coef, c, lam, h, s0, which, r_wall, length):
     """Step length in (0, h] to the crossing of boundary `which` (regula falsi, Illinois)."""
     lo, hi = 0.0, h
     f_lo = _boundary(which, s0[0], s0[1], s0[2], r_wall, length)
-    e = etd_step(kind, prm, g, coef, c, lam, h, s0[0], s0[1], s0[2], s0[3], s0[4], s0[5])
+    e = _step_from(kind, prm, g, coef, c, lam, h, s0)
     f_hi = _boundary(which, e[0], e[1], e[2], r_wall, length)
     side = 0
     for _ in range(60):
@@ -189,7 +220,7 @@ def _locate(kind, prm, g, coef, c, lam, h, s0, which, r_wall, length):
         mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
         if not (lo < mid < hi):
             mid = 0.5 * (lo + hi)
-        e = etd_step(kind, prm, g, coef, c, lam, mid, s0[0], s0[1], s0[2], s0[3], s0[4], s0[5])
+        e = _step_from(kind, prm, g, coef, c, lam, mid, s0)
         f_mid = _boundary(which, e[0], e[1], e[2], r_wall, length)
         if f_mid >= 0.0:
             hi, f_hi = mid, f_mid
@@ -232,7 +263,7 @@ def _advance_one(kind, prm, g, c, state, i, diameter, density, dt, status, event
         h = _step_length(kind, prm, g, s[0], s[1], s[2], dt - t)
         ux, uy, uz = flow_velocity(kind, prm, g, s[0], s[1], s[2])
         lam = drag_rate(coef, c, ux - s[3], uy - s[4], uz - s[5])
-        e = etd_step(kind, prm, g, coef, c, lam, h, s[0], s[1], s[2], s[3], s[4], s[5])
+        e = _step_from(kind, prm, g, coef, c, lam, h, s)
         finite = True
         for k in range(6):
             if not math.isfinite(e[k]):
@@ -252,7 +283,7 @@ def _advance_one(kind, prm, g, c, state, i, diameter, density, dt, status, event
                     hb = _locate(kind, prm, g, coef, c, lam, h, s, b, r_wall, length)
                     if hb <= best:
                         best, which = hb, b
-            e = etd_step(kind, prm, g, coef, c, lam, best, s[0], s[1], s[2], s[3], s[4], s[5])
+            e = _step_from(kind, prm, g, coef, c, lam, best, s)
             status[i] = which
             event_t[i] = t + best
             for k in range(6):
@@ -290,5 +321,5 @@ def acceleration_kernel(kind, prm, g, c, state, diameter, density, out):
     for i in prange(state.shape[1]):
         coef = particle_coefficients(diameter[i], density[i], c)
         out[0, i], out[1, i], out[2, i] = _remainder(
-            kind, prm, g, coef, c, 0.0, state[0, i], state[1, i], state[2, i],
+            kind, prm, g, coef, c, 0.0, 1.0, state[0, i], state[1, i], state[2, i],
             state[3, i], state[4, i], state[5, i])

@@ -75,8 +75,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
        '(r = a - D/2) reaches the wall', choices=('center', 'surface')),
     _p('max_step', 1.0e-4, 'largest integration step of a particle', 's', 1e-9, 1.0,
        runtime=True),
-    _p('step_fraction', 0.05, 'step bound as a fraction of the local flow time 1/|grad u|', '',
-       1e-4, 1.0, runtime=True),
+    _p('step_fraction', 0.05, 'step bound as a fraction of the local flow time 1/|grad u| '
+       '(0 = no bound)', '', 0.0, 1.0, runtime=True),
     _p('publish_rate', 30.0, 'tick and PointCloud2 publication rate', 'Hz', 0.1, 1000.0,
        runtime=True),
     _p('real_time_factor', 1.0, 'simulated seconds per wall-clock second', '', 1e-9, 1e3,
