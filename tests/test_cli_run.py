@@ -1,0 +1,83 @@
+"""`particle-sim run`, as a user runs it: a subprocess of the installed console script."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+BV = REPO / 'msg_configs' / 'bv_reference.yaml'
+REQUEST = """count: 40
+position: {r: 0.5, theta: 0.0, z: 0.001}
+spread: {r: 0.8, theta: 6.283, z: 0.0}
+diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}
+label: cli-test
+"""
+
+
+def particle_sim(*args, cwd):
+    return subprocess.run([sys.executable, '-m', 'particle_sim.cli.main', *map(str, args)],
+                          cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture
+def request_file(tmp_path):
+    path = tmp_path / 'req.yaml'
+    path.write_text(REQUEST)
+    return path
+
+
+def test_until_done_gives_one_event_per_particle(tmp_path, request_file):
+    out = particle_sim('run', '--params', BV, '--request', request_file, '--until-done',
+                       '--events', 'out.jsonl', '--trajectories', 'traj.csv', '--every', '0.005',
+                       cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    events = [json.loads(line) for line in (tmp_path / 'out.jsonl').read_text().splitlines()]
+    assert sorted(e['id'] for e in events) == list(range(40))
+    for e in events:
+        assert e['type'] in {'wall_impact', 'headwall', 'exit'}
+        assert e['label'] == 'cli-test'
+        assert {'t', 'x', 'y', 'z', 'r_over_a', 'z_over_a', 'diameter'} <= e.keys()
+        assert 1e-6 <= e['diameter'] <= 50e-6
+        if e['type'] == 'exit':
+            assert e['z_over_a'] == pytest.approx(5.0) and e['z'] == pytest.approx(0.5)
+    with open(tmp_path / 'traj.csv') as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ['t', 'id', 'x', 'y', 'z', 'vx', 'vy', 'vz', 'diameter']
+    times = sorted({float(r[0]) for r in rows[1:]})
+    assert times[0] == 0.0 and times[1] == pytest.approx(0.005)
+    assert len([r for r in rows[1:] if float(r[0]) == 0.0]) == 40
+    assert '40 injected' in out.stdout
+
+
+def test_set_override_and_duration(tmp_path, request_file):
+    out = particle_sim('run', '--params', BV, '--set', 'gas.density=0.3', '--set',
+                       'forces.saffman=false', '--request', request_file, '--duration', '0.01',
+                       '--events', 'ev.jsonl', cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert 'still live' in out.stdout
+
+
+@pytest.mark.parametrize(('args', 'message'), [
+    (['--set', 'gas.density=-1'], 'gas.density'),
+    (['--set', 'no_such.parameter=1'], 'no_such.parameter: unknown parameter'),
+    (['--set', 'chamber=cone'], 'chamber'),
+])
+def test_bad_parameters_are_refused_by_name(tmp_path, request_file, args, message):
+    out = particle_sim('run', '--params', BV, *args, '--request', request_file,
+                       '--duration', '0.001', cwd=tmp_path)
+    assert out.returncode == 2
+    assert message in out.stderr
+
+
+def test_bad_request_is_refused_by_field(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('count: 5\ndiameter: -1.0e-6\n')
+    out = particle_sim('run', '--params', BV, '--request', bad, '--duration', '0.001',
+                       '--events', 'ev.jsonl', cwd=tmp_path)
+    assert out.returncode == 2
+    assert 'diameter' in out.stderr
+    assert not (tmp_path / 'ev.jsonl').exists()  # nothing written for a refused run
