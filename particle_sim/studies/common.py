@@ -206,3 +206,44 @@ def figure(ncols: int = 1, nrows: int = 1, width: float = 5.2, height: float = 4
 def um(diameter: float) -> str:
     """'25 um' from metres."""
     return f'{diameter * 1e6:g} um'
+
+
+def force_histories(sc: Scenario, r0: float, z0: float, particles: list[tuple[float, float]],
+                    dt_out: float, t_end: float) -> list[dict[str, np.ndarray]]:
+    """Force breakdown (N) along the trajectories of particles [(D m, delta)] started together
+    at (r/a, z/a) = (r0, z0) with the gas velocity; dt_out, t_end in flow times. Each history
+    also holds 't' (s), 'r', 'z' (over a) and the states (k, 6) SI."""
+    sim = Simulation(sc)
+    k = len(particles)
+    diameters = np.array([p[0] for p in particles])
+    densities = np.array([sc.particle_density(p[1]) for p in particles])
+    ids = sim.add_particles(start_points(sc, np.full(k, r0), z0), None, diameters, densities)
+    tracks = track(sim, dt_out * sc.flow_time(), t_end * sc.flow_time())
+    out = []
+    for i, d, rho in zip(ids, diameters, densities, strict=True):
+        i = int(i)
+        hist = forces_along(sim, tracks.states[i], d, rho)
+        hist.update(t=tracks.times[i], r=tracks.r(i), z=tracks.z(i), states=tracks.states[i],
+                    fate=tracks.fate[i])
+        out.append(hist)
+    return out
+
+
+FORCE_LABELS = {'drag': 'drag', 'pressure_gradient': 'surface (pressure gradient + shear)',
+                'virtual_mass': 'virtual mass', 'saffman': 'Saffman lift', 'faxen': 'Faxen',
+                'gravity': 'gravity'}
+
+
+def plot_force_history(ax, hist: dict, scale: float, columns: dict, case: str) -> None:
+    """Each force's magnitude / scale against z/a on a log axis; appends to `columns`."""
+    z = hist['z']
+    for name, label in FORCE_LABELS.items():
+        mag = np.linalg.norm(hist[name], axis=1) / scale
+        ax.plot(z, np.where(mag > 0, mag, np.nan), label=label)
+        columns.setdefault('case', []).extend([case] * len(z))
+        columns.setdefault('force', []).extend([name] * len(z))
+        columns.setdefault('z_over_a', []).extend(z.tolist())
+        columns.setdefault('r_over_a', []).extend(hist['r'].tolist())
+        columns.setdefault('force_scaled', []).extend(mag.tolist())
+    ax.set(yscale='log', xlabel='axial distance z/a', ylabel='|F| / (rho_f U^2 D^2)')
+    ax.legend(fontsize=7)

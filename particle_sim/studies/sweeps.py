@@ -43,7 +43,7 @@ def run_sweep(sc_key: tuple, r0: tuple, z0: float, diameters: tuple, density_rat
         i = int(i)
         final_r, final_z = tracks.final(i)
         rows.append({
-            'r0_over_a': r_start, 'diameter_um': d * 1e6, 'density_ratio': delta,
+            'r0_over_a': r_start, 'diameter_um': round(d * 1e6, 6), 'density_ratio': delta,
             'v0_m_s': 'gas' if v0 is None else v0, 'fate': tracks.fate[i],
             'max_r_over_a': tracks.max_radius(i), 'max_z_over_a': tracks.max_axial(i),
             'z_at_wall_over_a': tracks.z_at_radius(i, WALL_REACHED),
