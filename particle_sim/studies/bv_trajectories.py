@@ -123,12 +123,12 @@ def fig5_5(out, diameters=DIAMETERS) -> dict:
     summary = _max_distance_figure(
         out, 'fig5_5', 'Fig. 5-5: BV maximum distances, delta = 100, kappa = 0.05, drag only',
         groups)
-    big = max(diameters) * 1e6
+    big = round(max(diameters) * 1e6, 6)
     for reading in ('B', 'A'):
         row = select(bv_sweep(reading, r0=(0.1,), diameters=diameters), diameter_um=big)[0]
         summary[f'z_at_wall_{big:g}um_r0=0.1[{reading}]'] = row['z_at_wall_over_a']
         small = select(bv_sweep(reading, r0=(0.1,), diameters=diameters),
-                       diameter_um=min(diameters) * 1e6)[0]
+                       diameter_um=round(min(diameters) * 1e6, 6))[0]
         summary[f'fate_{min(diameters) * 1e6:g}um_r0=0.1[{reading}]'] = small['fate']
     return summary
 
