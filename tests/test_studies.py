@@ -115,9 +115,9 @@ def test_cli_study_unknown_name_and_one_figure(tmp_path, capsys):
     ap = argparse.ArgumentParser()
     study_cmd.add_parser(ap.add_subparsers())
     args = ap.parse_args(['study', 'nope', '--out', str(tmp_path), '--no-progress'])
-    assert args.handler(args) == 2
+    assert args.func(args) == 2
     args = ap.parse_args(['study', 'srm_profiles', '--out', str(tmp_path), '--no-progress'])
-    assert args.handler(args) == 0
+    assert args.func(args) == 0
     assert (tmp_path / 'srm_profiles.png').exists() and (tmp_path / 'srm_profiles.csv').exists()
 
 

@@ -21,7 +21,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help='output directory (default: docs/figures)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     p.add_argument('--summary', type=Path, help='also write the studies\' key numbers as JSON')
-    p.set_defaults(handler=handle)
+    p.set_defaults(func=handle, handler=handle)
     return p
 
 
