@@ -37,6 +37,7 @@ particle_sim:
       gravity: true
     gravity: [0.0, 0.0, -9.81]
     wall_contact: center
+    wall_radius_ratio: 1.0
     max_step: 1.0e-4
     step_fraction: 0.05
     publish_rate: 30.0

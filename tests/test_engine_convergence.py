@@ -1,4 +1,5 @@
-"""Convergence of the ETDRK4 stepper: fourth order, stiff stability, located events, determinism."""
+"""Convergence of the ETDRK4 stepper: fourth order, stiff stability, located events,
+determinism."""
 
 import numpy as np
 import pytest
@@ -137,3 +138,12 @@ def test_deterministic_for_a_seed():
     (s1, t1), (s2, t2) = run(), run()
     assert np.array_equal(s1, s2) and np.array_equal(t1, t2)
     assert len(s1[0]) > 0
+
+
+def test_wall_radius_ratio_sets_where_the_wall_is():
+    sc = scenario({**SETTLING_SRM, 'wall_radius_ratio': 0.9})
+    sim = Simulation(sc)
+    sim.add_particles([[0.0, -0.5 * sc.radius, 2.0 * sc.radius]], None, 50e-6, 2700.0)
+    (ev,) = sim.advance(5.0).to_dicts()
+    assert ev['type'] == 'wall_impact'
+    assert ev['r_over_a'] == pytest.approx(0.9, abs=1e-12)

@@ -15,6 +15,7 @@ from . import stepper
 from .events import EventBatch
 from .injection import sample_request
 from .particles import ParticleSet
+from .profile_table import tabulate
 from .request import InjectionRequest, RequestDefaults
 
 FLOW_KINDS = {'bv': stepper.KIND_BV, 'srm': stepper.KIND_SRM}
@@ -45,12 +46,14 @@ class Simulation:
         self._kind = FLOW_KINDS[sc.kind]
         self.flow = make_flow(sc)
         self._prm = self.flow.params
+        self._tab = tabulate(self.flow.profile, self._prm)
         self._c = force_constants(sc)
         g = np.zeros(stepper.N_GEOMETRY)
         g[stepper.RADIUS] = sc.radius
         g[stepper.VELOCITY] = sc.velocity_scale
         g[stepper.LENGTH] = sc.length
         g[stepper.SURFACE_CONTACT] = float(p['wall_contact'] == 'surface')
+        g[stepper.WALL_RADIUS] = p['wall_radius_ratio'] * sc.radius
         g[stepper.MAX_STEP] = p['max_step']
         g[stepper.STEP_FRACTION] = p['step_fraction']
         g[stepper.FULL_FORCES] = float(p['forces.drag_law'] == 'schiller_naumann' or any(
@@ -97,7 +100,7 @@ class Simulation:
         """Gas velocity (k,3) m/s at points (k,3) m."""
         pts = np.ascontiguousarray(np.atleast_2d(points).T, dtype=float)
         out = np.empty_like(pts)
-        stepper.gas_velocity_kernel(self._kind, self._prm, self._g, pts, out)
+        stepper.gas_velocity_kernel(self._kind, self._prm, self._tab, self._g, pts, out)
         return out.T
 
     def gas_sample(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -113,7 +116,7 @@ class Simulation:
                                                 np.atleast_2d(velocities)]).T, dtype=float)
         k = state.shape[1]
         out = np.empty((3, k))
-        stepper.acceleration_kernel(self._kind, self._prm, self._g, self._c, state,
+        stepper.acceleration_kernel(self._kind, self._prm, self._tab, self._g, self._c, state,
                                     np.broadcast_to(np.asarray(diameters, float), (k,)).copy(),
                                     np.broadcast_to(np.asarray(densities, float), (k,)).copy(),
                                     out)
@@ -127,7 +130,7 @@ class Simulation:
         event_t = np.zeros(n)
         event_state = np.zeros((6, n))
         if n:
-            stepper.advance_kernel(self._kind, self._prm, self._g, self._c, ps.state,
+            stepper.advance_kernel(self._kind, self._prm, self._tab, self._g, self._c, ps.state,
                                    ps.diameter, ps.density, n, float(dt),
                                    status, event_t, event_state)
         done = status != stepper.ALIVE

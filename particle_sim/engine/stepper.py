@@ -16,10 +16,12 @@ Matthews 2002, J. Comput. Phys. 176). The step of each particle is bounded by `m
 one call; particles are independent (one-way coupling), so the loop runs in parallel and the
 result does not depend on the thread count.
 
-Boundary crossings (wall r = r_wall, headwall z = 0, exit z = L) are located inside the step
-where they occur: the step length to the crossing is found by regula falsi on the boundary
-function, re-integrating from the step's start, so an event's position carries the integrator's
-accuracy rather than the step's.
+Boundary crossings (wall r = r_wall = wall_radius_ratio a, less D/2 for surface contact;
+headwall z = 0; exit z = L) are located inside the step where they occur: the step length to
+the crossing is found by regula falsi on the boundary function, re-integrating from the step's
+start, so an event's position carries the integrator's accuracy rather than the step's.
+
+The gas is read from `profile_table` (the exact profiles, interpolated to ~1e-12).
 
 All arrays SI: state (6, n) rows x, y, z (m), vx, vy, vz (m/s).
 """
@@ -43,6 +45,7 @@ from ..physics.forces import (
     other_acceleration,
     particle_coefficients,
 )
+from .profile_table import S_MAX, table_profile
 
 ALIVE, WALL, HEADWALL, EXIT, INVALID = 0, 1, 2, 3, 4
 KIND_BV, KIND_SRM = 0, 1
@@ -50,23 +53,27 @@ KIND_BV, KIND_SRM = 0, 1
 # Layout of the geometry/step array `g`.
 _INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np.float64)
 
-RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES = range(7)
-N_GEOMETRY = 7
+RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES, WALL_RADIUS = \
+    range(8)
+N_GEOMETRY = 8
 
 
 @njit(cache=True)
-def _profile(kind, prm, s):
+def _profile(kind, prm, tab, s):
+    """The flow profiles at s = r^2: interpolated inside the table, exact beyond it."""
+    if s < S_MAX:
+        return table_profile(tab, s)
     if kind == KIND_BV:
         return bv_profile(s, prm)
     return srm_profile(s, prm)
 
 
 @njit(cache=True)
-def flow_sample(kind, prm, g, x, y, z):
+def flow_sample(kind, prm, tab, g, x, y, z):
     """Gas velocity (m/s), gradient (1/s, row-major) and Laplacian (1/(m s)) at a point (m)."""
     a = g[RADIUS]
     xs, ys, zs = x / a, y / a, z / a
-    smp = cartesian_sample(xs, ys, zs, _profile(kind, prm, xs * xs + ys * ys))
+    smp = cartesian_sample(xs, ys, zs, _profile(kind, prm, tab, xs * xs + ys * ys))
     u = g[VELOCITY]
     ga = u / a
     la = ga / a
@@ -77,11 +84,11 @@ def flow_sample(kind, prm, g, x, y, z):
 
 
 @njit(cache=True)
-def flow_velocity(kind, prm, g, x, y, z):
+def flow_velocity(kind, prm, tab, g, x, y, z):
     """Gas velocity (m/s) at a point (m)."""
     a = g[RADIUS]
     xs, ys, zs = x / a, y / a, z / a
-    ux, uy, uz = cartesian_velocity(xs, ys, zs, _profile(kind, prm, xs * xs + ys * ys))
+    ux, uy, uz = cartesian_velocity(xs, ys, zs, _profile(kind, prm, tab, xs * xs + ys * ys))
     u = g[VELOCITY]
     return ux * u, uy * u, uz * u
 
@@ -106,16 +113,24 @@ def _phi(z):
 
 
 @njit(cache=True)
-def _remainder(kind, prm, g, coef, c, lam, blend, x, y, z, vx, vy, vz):
-    """N(x, v) of the module docstring, m/s^2. The slip-dependent terms (drag factor, Saffman)
-    see the slip blend * (u - v) + (1 - blend) * w_eq, w_eq the asymptotic equilibrium slip
-    of a stiff particle (see `etd_step`)."""
-    if g[FULL_FORCES] == 0.0:  # Stokes drag and gravity only: nothing depends on the slip
-        ux, uy, uz = flow_velocity(kind, prm, g, x, y, z)
-        k = coef[4] * c[GRAVITY]
-        return (lam * ux + k * c[GX], lam * uy + k * c[GY], lam * uz + k * c[GZ])
-    smp = flow_sample(kind, prm, g, x, y, z)
+def _sample(kind, prm, tab, g, x, y, z):
+    """The gas at a point as the remainder needs it: the full sample (u, G, lap u) when a force
+    or the step bound needs the gradient, else the velocity with zeros."""
+    if g[FULL_FORCES] != 0.0 or g[STEP_FRACTION] > 0.0:
+        return flow_sample(kind, prm, tab, g, x, y, z)
+    ux, uy, uz = flow_velocity(kind, prm, tab, g, x, y, z)
+    return (ux, uy, uz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@njit(cache=True)
+def _remainder_at(smp, g, coef, c, lam, blend, vx, vy, vz):
+    """N of the module docstring (m/s^2) for the gas sample `smp` at the particle. The
+    slip-dependent terms (drag factor, Saffman) see the slip blend * (u - v) + (1 - blend) * w_eq,
+    w_eq the asymptotic equilibrium slip of a stiff particle (see `etd_step`)."""
     ux, uy, uz = smp[0], smp[1], smp[2]
+    if g[FULL_FORCES] == 0.0:  # Stokes drag and gravity only: nothing depends on the slip
+        k = coef[4] * c[GRAVITY]
+        return lam * ux + k * c[GX], lam * uy + k * c[GY], lam * uz + k * c[GZ]
     wx, wy, wz = ux - vx, uy - vy, uz - vz
     if blend < 1.0:
         # u - v = (Du/Dt - a_other) / lambda to first order in 1/lambda (Saffman left out)
@@ -138,8 +153,15 @@ def _remainder(kind, prm, g, coef, c, lam, blend, x, y, z, vx, vy, vz):
 
 
 @njit(cache=True)
-def etd_step(kind, prm, g, coef, c, lam, h, x, y, z, vx, vy, vz):
-    """One ETDRK4 step of length h (s) from (x, v); lam (1/s) is the drag rate at the start.
+def _remainder(kind, prm, tab, g, coef, c, lam, blend, x, y, z, vx, vy, vz):
+    """N at the state (x, v): the gas sampled at x."""
+    return _remainder_at(_sample(kind, prm, tab, g, x, y, z), g, coef, c, lam, blend, vx, vy, vz)
+
+
+@njit(cache=True)
+def etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, x, y, z, vx, vy, vz):
+    """One ETDRK4 step of length h (s) from (x, v), where the gas sample is `smp0`; lam (1/s)
+    is the drag rate there.
 
     The explicit slip-dependent terms (the drag-factor correction (lambda(u - v) - lam)(u - v)
     and Saffman lift) are fourth-order accurate when lam h is small. For a stiff particle
@@ -154,16 +176,16 @@ def etd_step(kind, prm, g, coef, c, lam, h, x, y, z, vx, vy, vz):
     e1, p1, p2, p3, p4 = _phi(-lam * h)
     hh = 0.5 * h
     cx, cv = hh * hh * a2, hh * a1  # half-step weights of N in x and v
-    n1x, n1y, n1z = _remainder(kind, prm, g, coef, c, lam, blend, x, y, z, vx, vy, vz)
+    n1x, n1y, n1z = _remainder_at(smp0, g, coef, c, lam, blend, vx, vy, vz)
     bx, by, bz = x + hh * a1 * vx, y + hh * a1 * vy, z + hh * a1 * vz
     xa, ya, za = bx + cx * n1x, by + cx * n1y, bz + cx * n1z
     vax, vay, vaz = e2 * vx + cv * n1x, e2 * vy + cv * n1y, e2 * vz + cv * n1z
-    n2x, n2y, n2z = _remainder(kind, prm, g, coef, c, lam, blend, xa, ya, za, vax, vay, vaz)
-    n3x, n3y, n3z = _remainder(kind, prm, g, coef, c, lam, blend,
+    n2x, n2y, n2z = _remainder(kind, prm, tab, g, coef, c, lam, blend, xa, ya, za, vax, vay, vaz)
+    n3x, n3y, n3z = _remainder(kind, prm, tab, g, coef, c, lam, blend,
                                bx + cx * n2x, by + cx * n2y, bz + cx * n2z,
                                e2 * vx + cv * n2x, e2 * vy + cv * n2y, e2 * vz + cv * n2z)
     mx, my, mz = 2.0 * n3x - n1x, 2.0 * n3y - n1y, 2.0 * n3z - n1z
-    n4x, n4y, n4z = _remainder(kind, prm, g, coef, c, lam, blend,
+    n4x, n4y, n4z = _remainder(kind, prm, tab, g, coef, c, lam, blend,
                                xa + hh * a1 * vax + cx * mx, ya + hh * a1 * vay + cx * my,
                                za + hh * a1 * vaz + cx * mz,
                                e2 * vax + cv * mx, e2 * vay + cv * my, e2 * vaz + cv * mz)
@@ -179,9 +201,9 @@ def etd_step(kind, prm, g, coef, c, lam, h, x, y, z, vx, vy, vz):
 
 
 @njit(cache=True)
-def _step_from(kind, prm, g, coef, c, lam, h, s):
-    """etd_step from the state array s (6,)."""
-    return etd_step(kind, prm, g, coef, c, lam, h, s[0], s[1], s[2], s[3], s[4], s[5])
+def _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s):
+    """etd_step from the state array s (6,) with its gas sample smp0."""
+    return etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, s[0], s[1], s[2], s[3], s[4], s[5])
 
 
 @njit(cache=True)
@@ -207,11 +229,11 @@ def _crossed(x, y, z, r_wall, length):
 
 
 @njit(cache=True)
-def _locate(kind, prm, g, coef, c, lam, h, s0, which, r_wall, length):
+def _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s0, which, r_wall, length):
     """Step length in (0, h] to the crossing of boundary `which` (regula falsi, Illinois)."""
     lo, hi = 0.0, h
     f_lo = _boundary(which, s0[0], s0[1], s0[2], r_wall, length)
-    e = _step_from(kind, prm, g, coef, c, lam, h, s0)
+    e = _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s0)
     f_hi = _boundary(which, e[0], e[1], e[2], r_wall, length)
     side = 0
     for _ in range(60):
@@ -220,7 +242,7 @@ def _locate(kind, prm, g, coef, c, lam, h, s0, which, r_wall, length):
         mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
         if not (lo < mid < hi):
             mid = 0.5 * (lo + hi)
-        e = _step_from(kind, prm, g, coef, c, lam, mid, s0)
+        e = _step_from(kind, prm, tab, g, coef, c, lam, mid, smp0, s0)
         f_mid = _boundary(which, e[0], e[1], e[2], r_wall, length)
         if f_mid >= 0.0:
             hi, f_hi = mid, f_mid
@@ -238,10 +260,10 @@ def _locate(kind, prm, g, coef, c, lam, h, s0, which, r_wall, length):
 
 
 @njit(cache=True)
-def _step_length(kind, prm, g, x, y, z, remaining):
+def _step_length(g, smp, remaining):
+    """The step (s): max_step, the time left, and step_fraction / |grad u| at the sample."""
     h = min(g[MAX_STEP], remaining)
     if g[STEP_FRACTION] > 0.0:
-        smp = flow_sample(kind, prm, g, x, y, z)
         norm2 = 0.0
         for k in range(3, 12):
             norm2 += smp[k] * smp[k]
@@ -251,19 +273,20 @@ def _step_length(kind, prm, g, x, y, z, remaining):
 
 
 @njit(cache=True)
-def _advance_one(kind, prm, g, c, state, i, diameter, density, dt, status, event_t, event_state):
+def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt,
+                 status, event_t, event_state):
     coef = particle_coefficients(diameter, density, c)
-    r_wall = g[RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
+    r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
     length = g[LENGTH]
     s = np.empty(6)
     for k in range(6):
         s[k] = state[k, i]
     t = 0.0
     while dt - t > 1e-14 * dt:
-        h = _step_length(kind, prm, g, s[0], s[1], s[2], dt - t)
-        ux, uy, uz = flow_velocity(kind, prm, g, s[0], s[1], s[2])
-        lam = drag_rate(coef, c, ux - s[3], uy - s[4], uz - s[5])
-        e = _step_from(kind, prm, g, coef, c, lam, h, s)
+        smp0 = _sample(kind, prm, tab, g, s[0], s[1], s[2])
+        h = _step_length(g, smp0, dt - t)
+        lam = drag_rate(coef, c, smp0[0] - s[3], smp0[1] - s[4], smp0[2] - s[5])
+        e = _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s)
         finite = True
         for k in range(6):
             if not math.isfinite(e[k]):
@@ -280,10 +303,10 @@ def _advance_one(kind, prm, g, c, state, i, diameter, density, dt, status, event
             best = h
             for b in (WALL, HEADWALL, EXIT):
                 if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
-                    hb = _locate(kind, prm, g, coef, c, lam, h, s, b, r_wall, length)
+                    hb = _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s, b, r_wall, length)
                     if hb <= best:
                         best, which = hb, b
-            e = _step_from(kind, prm, g, coef, c, lam, best, s)
+            e = _step_from(kind, prm, tab, g, coef, c, lam, best, smp0, s)
             status[i] = which
             event_t[i] = t + best
             for k in range(6):
@@ -297,29 +320,29 @@ def _advance_one(kind, prm, g, c, state, i, diameter, density, dt, status, event
 
 
 @njit(parallel=True, cache=True)
-def advance_kernel(kind, prm, g, c, state, diameter, density, n, dt,
+def advance_kernel(kind, prm, tab, g, c, state, diameter, density, n, dt,
                    status, event_t, event_state):
     """Advance particles [0, n) by dt seconds; finished ones get a status and event data
     (time offset from the call's start, s; state at the event)."""
     for i in prange(n):
         status[i] = ALIVE
-        _advance_one(kind, prm, g, c, state, i, diameter[i], density[i], dt,
+        _advance_one(kind, prm, tab, g, c, state, i, diameter[i], density[i], dt,
                      status, event_t, event_state)
 
 
 @njit(parallel=True, cache=True)
-def gas_velocity_kernel(kind, prm, g, points, out):
+def gas_velocity_kernel(kind, prm, tab, g, points, out):
     """Gas velocity (m/s) at points (3, n) in m, into out (3, n)."""
     for i in prange(points.shape[1]):
-        out[0, i], out[1, i], out[2, i] = flow_velocity(kind, prm, g, points[0, i],
+        out[0, i], out[1, i], out[2, i] = flow_velocity(kind, prm, tab, g, points[0, i],
                                                         points[1, i], points[2, i])
 
 
 @njit(parallel=True, cache=True)
-def acceleration_kernel(kind, prm, g, c, state, diameter, density, out):
+def acceleration_kernel(kind, prm, tab, g, c, state, diameter, density, out):
     """dv/dt (m/s^2) of every force at particle states (6, n), into out (3, n)."""
     for i in prange(state.shape[1]):
         coef = particle_coefficients(diameter[i], density[i], c)
         out[0, i], out[1, i], out[2, i] = _remainder(
-            kind, prm, g, coef, c, 0.0, 1.0, state[0, i], state[1, i], state[2, i],
+            kind, prm, tab, g, coef, c, 0.0, 1.0, state[0, i], state[1, i], state[2, i],
             state[3, i], state[4, i], state[5, i])

@@ -53,9 +53,12 @@ def cartesian_sample(x, y, z, prof):
     )
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=False, fastmath=False)
 def sample_points(profile, prm, points):
-    """(u (N,3), G (N,3,3), L (N,3)) at points (N,3) for a profile function and its parameters."""
+    """(u (N,3), G (N,3,3), L (N,3)) at points (N,3) for a profile function and its parameters.
+
+    Not cached on disk: numba cannot pickle the cache index of a function that takes another
+    dispatcher as an argument ("underlying object has vanished" when the index is rewritten)."""
     n = points.shape[0]
     u = np.empty((n, 3))
     grad = np.empty((n, 3, 3))

@@ -71,8 +71,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _p('forces.gravity', True, 'buoyancy-corrected gravity', runtime=True),
     _p('gravity', [0.0, 0.0, -9.81], 'gravitational acceleration in the chamber frame', 'm/s^2',
        -1e3, 1e3, runtime=True),
-    _p('wall_contact', 'center', 'wall impact when the particle centre (r = a) or its surface '
-       '(r = a - D/2) reaches the wall', choices=('center', 'surface')),
+    _p('wall_contact', 'center', 'wall impact when the particle centre or its surface (centre '
+       'at r_wall - D/2) reaches r_wall', choices=('center', 'surface')),
+    _p('wall_radius_ratio', 1.0, 'r_wall / a: the radius counted as reaching the wall (the BV '
+       'no-slip layer stops heavy particles just short of r = a; the studies use 0.99)', '',
+       0.5, 1.0),
     _p('max_step', 1.0e-4, 'largest integration step of a particle', 's', 1e-9, 1.0,
        runtime=True),
     _p('step_fraction', 0.05, 'step bound as a fraction of the local flow time 1/|grad u| '
