@@ -21,7 +21,7 @@ from collections import Counter
 from datetime import datetime
 from pathlib import Path
 
-from .inject_cmd import publish_request
+from .inject_cmd import publish_requests
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS = 'bv_reference.yaml'
@@ -38,7 +38,8 @@ def add_parser(subparsers) -> None:
     p.add_argument('--real-time-factor', type=float, default=0.02,
                    help='simulated seconds per wall second (default 0.02)')
     p.add_argument('--max-sim-time', type=float, default=0.5, metavar='S',
-                   help='stop after this much simulated time (default 0.5 s)')
+                   help='stop this much simulated time after the first injection '
+                   '(default 0.5 s)')
     p.add_argument('--timeout', type=float, default=120.0, metavar='S',
                    help='stop after this much wall time (default 120 s)')
     p.add_argument('--out', type=Path, default=Path('runs'),
@@ -79,18 +80,24 @@ class _Watcher:
         from std_msgs.msg import String
 
         self.injected = 0
+        self.answered = 0  # requests answered by an injected or rejected event
         self.outcomes: Counter[str] = Counter()
         self.rejected: list[dict] = []
         self.fig: list[dict] = []
         self.t = 0.0
+        self.t_first: float | None = None  # simulation time of the first injection, s
         node.create_subscription(String, f'/{NODE}/events', self.on_event, 1000)
         node.create_subscription(Clock, '/clock', self.on_clock, 10)
 
     def on_event(self, msg) -> None:
         event = json.loads(msg.data)
         kind = event['type']
+        if kind in ('injected', 'rejected'):
+            self.answered += 1
         if kind == 'injected':
             self.injected += event['count']
+            if self.t_first is None:
+                self.t_first = event['t']
         elif kind == 'rejected':
             self.rejected.append(event)
         elif kind in TERMINAL:
@@ -104,6 +111,11 @@ class _Watcher:
     @property
     def done(self) -> int:
         return sum(self.outcomes.values())
+
+    @property
+    def elapsed(self) -> float:
+        """Simulated time since the first injection, s."""
+        return 0.0 if self.t_first is None else self.t - self.t_first
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -139,16 +151,17 @@ def run(args: argparse.Namespace) -> int:
         watcher = _Watcher(node)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         publisher = node.create_publisher(String, f'/{NODE}/inject', qos)
-        for path in sorted(config_path('demo_requests').glob('*.yaml')):
-            if not publish_request(node, publisher, path.read_text(), wait=30.0):
-                print('the node did not come up within 30 s', file=sys.stderr)
-                return 1
-            print(f'injected {path.name}')
+        requests = sorted(config_path('demo_requests').glob('*.yaml'))
+        if not publish_requests(node, publisher, [p.read_text() for p in requests], wait=30.0):
+            print('the node did not come up within 30 s', file=sys.stderr)
+            return 1
+        print('injected ' + ', '.join(p.name for p in requests))
         deadline = time.monotonic() + args.timeout
-        while (proc.poll() is None and time.monotonic() < deadline
-               and watcher.t < args.max_sim_time
-               and (watcher.injected == 0 or watcher.done < watcher.injected)):
+        while proc.poll() is None and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
+            if watcher.answered == len(requests) and (
+                    watcher.done >= watcher.injected or watcher.elapsed >= args.max_sim_time):
+                break
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
@@ -159,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _summary(w: _Watcher, run_dir: Path | None) -> None:
     exits, wall = w.outcomes['exit'], w.outcomes['wall_impact']
-    print(f'\nsimulated {w.t:.4f} s')
+    print(f'\nsimulated {w.elapsed:.4f} s after the first injection')
     print(f'injected {w.injected}, wall impacts {wall}, exits {exits}, headwall '
           f'{w.outcomes["headwall"]}, still live {w.injected - w.done}'
           + (f', rejected requests {len(w.rejected)}' if w.rejected else ''))

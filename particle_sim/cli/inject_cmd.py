@@ -23,9 +23,9 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def publish_request(node, publisher, text: str, wait: float) -> bool:
-    """Publish `text` once `publisher` has a subscriber (waiting up to `wait` s, spinning
-    `node`), then wait until it is acknowledged. False if no subscriber appeared."""
+def publish_requests(node, publisher, texts: list[str], wait: float) -> bool:
+    """Publish each of `texts` once `publisher` has a subscriber (waiting up to `wait` s,
+    spinning `node`), then wait until they are acknowledged. False if no subscriber appeared."""
     import rclpy
     from rclpy.duration import Duration
     from std_msgs.msg import String
@@ -35,7 +35,8 @@ def publish_request(node, publisher, text: str, wait: float) -> bool:
         if time.monotonic() > deadline:
             return False
         rclpy.spin_once(node, timeout_sec=0.05)
-    publisher.publish(String(data=text))
+    for text in texts:
+        publisher.publish(String(data=text))
     publisher.wait_for_all_acked(Duration(seconds=DELIVERY_TIMEOUT))
     return True
 
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         node = rclpy.create_node('particle_sim_inject', start_parameter_services=False)
         publisher = node.create_publisher(
             String, args.topic, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        if not publish_request(node, publisher, text, args.wait):
+        if not publish_requests(node, publisher, [text], args.wait):
             print(f'particle-sim inject: no subscriber on {args.topic} within {args.wait} s '
                   '(is the node running, with the same ROS_DOMAIN_ID?)', file=sys.stderr)
             return 1

@@ -1,0 +1,57 @@
+"""The node's process life: recording to MCAP/Rerun and a clean SIGTERM; `particle-sim demo`."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from conftest import REPO, domain_id_for, install_env
+
+from particle_sim.recording.mcap_reader import is_complete, iter_messages
+
+pytestmark = pytest.mark.ros
+
+
+def test_sigterm_closes_the_recordings(colcon_install, ros_env, tmp_path):
+    """A node recording with no subscriber at all: SIGTERM ends it with status 0 and complete
+    files holding the published topics (cloud, clock, markers latched and not)."""
+    exe = colcon_install / 'particle_sim' / 'lib' / 'particle_sim' / 'particle_sim_node'
+    mcap, rrd = tmp_path / 'run.mcap', tmp_path / 'run.rrd'
+    env = dict(install_env(colcon_install, ros_env),
+               ROS_DOMAIN_ID=str(domain_id_for(__name__, offset=50)))
+    proc = subprocess.Popen(
+        [str(exe), '--ros-args', '--params-file', str(REPO / 'msg_configs/srm_reference.yaml'),
+         '-p', f'record.mcap:={mcap}', '-p', f'record.rrd:={rrd}'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 30
+    while not (mcap.exists() and mcap.stat().st_size > 0) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out
+    assert is_complete(mcap) and rrd.stat().st_size > 0
+    topics = {topic for topic, *_ in iter_messages(mcap)}
+    assert {'/particle_sim/particles', '/clock', '/particle_sim/markers',
+            '/diagnostics'} <= topics
+
+
+def test_demo_runs_the_fig_5_4_case(ros_env, tmp_path):
+    env = dict(ros_env)
+    env.pop('ROS_DOMAIN_ID')  # the demo picks its own
+    done = subprocess.run(
+        [sys.executable, '-m', 'particle_sim.cli.main', 'demo', '--real-time-factor', '0.25',
+         '--out', str(tmp_path)], env=env, capture_output=True, text=True, timeout=120,
+        cwd=REPO)
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = done.stdout
+    assert 'injected 209' in out and 'still live 0' in out and 'confinement fraction' in out
+    assert out.count('fig5-4 r/a=') == 9
+    (run_dir,) = tmp_path.iterdir()
+    assert is_complete(run_dir / 'run.mcap') and f'rerun {run_dir / "run.rrd"}' in out
+    topics = [topic for topic, *_ in iter_messages(run_dir / 'run.mcap')]
+    assert topics.count('/particle_sim/inject') == 4  # every request, as received
