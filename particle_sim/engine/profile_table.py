@@ -59,3 +59,19 @@ def table_profile(coef, s):
     q = _quintic(coef, k, 1, t, inv_h)
     z = _quintic(coef, k, 2, t, inv_h)
     return p[0], p[1], p[2], q[0], q[1], q[2], z[0], z[1], z[2]
+
+
+@njit(cache=True)
+def table_values(coef, s):
+    """(P, 0, 0, Q, 0, 0, Z, 0, 0) at s in [0, S_MAX]: the values only, in the profile-tuple
+    layout, for velocity-only evaluations."""
+    u = s * (N_INTERVALS / S_MAX)
+    k = min(int(u), N_INTERVALS - 1)
+    t = u - k
+    p = coef[k, 0, 0] + t * (coef[k, 0, 1] + t * (coef[k, 0, 2] + t * (
+        coef[k, 0, 3] + t * (coef[k, 0, 4] + t * coef[k, 0, 5]))))
+    q = coef[k, 1, 0] + t * (coef[k, 1, 1] + t * (coef[k, 1, 2] + t * (
+        coef[k, 1, 3] + t * (coef[k, 1, 4] + t * coef[k, 1, 5]))))
+    w = coef[k, 2, 0] + t * (coef[k, 2, 1] + t * (coef[k, 2, 2] + t * (
+        coef[k, 2, 3] + t * (coef[k, 2, 4] + t * coef[k, 2, 5]))))
+    return p, 0.0, 0.0, q, 0.0, 0.0, w, 0.0, 0.0

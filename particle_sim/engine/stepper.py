@@ -45,7 +45,7 @@ from ..physics.forces import (
     other_acceleration,
     particle_coefficients,
 )
-from .profile_table import S_MAX, table_profile
+from .profile_table import S_MAX, table_profile, table_values
 
 ALIVE, WALL, HEADWALL, EXIT, INVALID = 0, 1, 2, 3, 4
 KIND_BV, KIND_SRM = 0, 1
@@ -88,7 +88,9 @@ def flow_velocity(kind, prm, tab, g, x, y, z):
     """Gas velocity (m/s) at a point (m)."""
     a = g[RADIUS]
     xs, ys, zs = x / a, y / a, z / a
-    ux, uy, uz = cartesian_velocity(xs, ys, zs, _profile(kind, prm, tab, xs * xs + ys * ys))
+    s = xs * xs + ys * ys
+    prof = table_values(tab, s) if s < S_MAX else _profile(kind, prm, tab, s)
+    ux, uy, uz = cartesian_velocity(xs, ys, zs, prof)
     u = g[VELOCITY]
     return ux * u, uy * u, uz * u
 
@@ -155,7 +157,12 @@ def _remainder_at(smp, g, coef, c, lam, blend, vx, vy, vz):
 @njit(cache=True)
 def _remainder(kind, prm, tab, g, coef, c, lam, blend, x, y, z, vx, vy, vz):
     """N at the state (x, v): the gas sampled at x."""
-    return _remainder_at(_sample(kind, prm, tab, g, x, y, z), g, coef, c, lam, blend, vx, vy, vz)
+    if g[FULL_FORCES] == 0.0:  # as _remainder_at, without building a full sample
+        ux, uy, uz = flow_velocity(kind, prm, tab, g, x, y, z)
+        k = coef[4] * c[GRAVITY]
+        return lam * ux + k * c[GX], lam * uy + k * c[GY], lam * uz + k * c[GZ]
+    return _remainder_at(flow_sample(kind, prm, tab, g, x, y, z), g, coef, c, lam, blend,
+                         vx, vy, vz)
 
 
 @njit(cache=True)
@@ -171,7 +178,9 @@ def etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, x, y, z, vx, vy, vz):
     blend = 1 / (1 + (lam h / 2)^8), where w_eq = (Du/Dt - a_other) / lam is the equilibrium
     slip of a stiff particle at the stage's position (first order in 1/lam).
     """
-    blend = 1.0 / (1.0 + (0.5 * lam * h) ** 8)
+    q2 = 0.25 * (lam * h) ** 2
+    q4 = q2 * q2
+    blend = 1.0 / (1.0 + q4 * q4)
     e2, a1, a2, _, _ = _phi(-0.5 * lam * h)
     e1, p1, p2, p3, p4 = _phi(-lam * h)
     hh = 0.5 * h
