@@ -57,6 +57,9 @@ MAX_QUEUED_REQUESTS = 1000
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 DIAGNOSTICS_PERIOD = 1.0  # s
+# The recorder compresses each chunk in the tick; at 100k particles (3.2 MB a frame, 30 Hz) zstd
+# takes the 99th-percentile tick past the period, lz4 does not (bench/node.py).
+MCAP_COMPRESSION = 'lz4'
 
 CLOUD_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 MARKER_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
@@ -151,7 +154,7 @@ class ParticleSimNode(Node):
 
             meta = {name: value if isinstance(value, str) else json.dumps(value)
                     for name, value in params.items()}
-            mcap = McapRecorder(params['record.mcap'],
+            mcap = McapRecorder(params['record.mcap'], compression=MCAP_COMPRESSION,
                                 metadata={'particle_sim.parameters': meta})
         if params['record.rrd']:
             from ..recording.rerun_recorder import RerunRecorder
