@@ -35,6 +35,7 @@ def test_fig5_5_small_exit_large_reach_wall_reading_b():
     assert _row(rows, 1)['fate'] == 'exit'  # 1 um from r = 0.1 exits (thesis §5.2)
     assert _row(rows, 1)['max_r_over_a'] < 0.15  # and follows the inner vortex
     assert _row(rows, 50)['max_r_over_a'] >= WALL_REACHED  # 50 um reaches the wall
+    assert _row(rows, 50)['fate'] == 'wall_impact'  # the engine's event at wall_radius_ratio a
     assert _row(rows, 50)['z_at_wall_over_a'] < 0.01  # close to the headwall (thesis 0.00378)
     assert _row(rows, 10)['max_r_over_a'] < _row(rows, 40)['max_r_over_a']
 

@@ -61,7 +61,8 @@ def fig5_2(out, diameters=(10e-6, 25e-6, 50e-6), deltas=(10.0, 100.0, 500.0)) ->
             for k, (hist, (d, delta)) in enumerate(zip(_histories(reading, cases), cases,
                                                        strict=True)):
                 label = um(d) if panel == 'a' else f'delta = {delta:g}'
-                ax.plot(hist['z'], hist['re_r'], ls, color=f'C{k}', label=f'{label}, {reading}')
+                re_r = np.where(hist['re_r'] > 1e-8, hist['re_r'], np.nan)  # t = 0: no slip
+                ax.plot(hist['z'], re_r, ls, color=f'C{k}', label=f'{label}, {reading}')
                 n = len(hist['z'])
                 for key, val in (('reading', [reading] * n), ('panel', [panel] * n),
                                  ('case', [label] * n), ('z_over_a', hist['z']),

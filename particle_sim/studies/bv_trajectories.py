@@ -2,9 +2,11 @@
 
 Particles start at z/a = 0.001 with the local gas velocity (Fig 5-9: with velocity (0, 0, v0))
 and feel drag only (Schiller-Naumann), as the thesis does after Fig 5-1. Both gas readings are
-run (`common.BV_READINGS`); a particle "reaches the wall" at r/a >= 0.99 (`common.WALL_REACHED`):
-the no-slip layer of eq. 3.27 removes the swirl at r = 1, so heavy particles creep towards the
-wall without touching it. Diameters are diameters (the thesis alternates "radii").
+run (`common.BV_READINGS`); a particle "reaches the wall" at r/a = 0.99: the sweeps run with
+`wall_radius_ratio = 0.99` (`common.WALL_REACHED`) and the engine's wall_impact event, located
+inside the step, ends the particle there. (The no-slip layer of eq. 3.27 removes the swirl at
+r = 1, so heavy particles creep towards the wall without touching r = a.) Diameters are
+diameters (the thesis alternates "radii").
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ def bv_run(reading: str, r0=START_RADII, diameters=DIAMETERS, density_ratios=(10
            axial_velocities=(None,), kappa: float = 0.05, forces=('drag',), **overrides):
     """(rows, Tracks) of `sweeps.run_sweep` for the BV reference case of `reading`; drag only
     unless `forces` says otherwise; `overrides`: further parameters by dotted name."""
-    ov = {**forces_only(*forces), 'bv.kappa': kappa, **overrides}
+    ov = {**forces_only(*forces), 'bv.kappa': kappa, 'wall_radius_ratio': WALL_REACHED,
+          **overrides}
     key = (_builder, (('reading', reading), *sorted(ov.items())))
     rows, tracks = run_sweep(key, tuple(r0), Z0, tuple(diameters), tuple(density_ratios),
                              tuple(axial_velocities), DT_OUT, T_END)
@@ -61,19 +64,25 @@ def _max_distance_figure(out, name: str, title: str, groups: list[tuple[str, lis
             sub = [row for row in rows if row['reading'] == reading]
             d = [row['diameter_um'] for row in sub]
             colour = f'C{k}'
-            ax_r.plot(d, [row['max_r_over_a'] for row in sub], STYLE[reading], color=colour,
-                      label=f'{label}, {reading}')
-            ax_z.plot(d, [row['max_z_over_a'] for row in sub], STYLE[reading], color=colour,
-                      label=f'{label}, {reading}')
+            style = dict(color=colour, marker='os^vDxP+*<>h'[k % 12], ms=3.5,
+                         mfc='none' if reading == 'A' else colour)
+            ax_r.plot(d, [row['max_r_over_a'] for row in sub], STYLE[reading],
+                      label=f'{label}, {reading}', **style)
+            ax_z.plot(d, [row['max_z_over_a'] for row in sub], STYLE[reading],
+                      label=f'{label}, {reading}', **style)
             rows_all += [{'group': label, **row} for row in sub]
-    ax_r.axhline(WALL_REACHED, color='grey', lw=0.8, ls=':')
+    ax_r.axhline(WALL_REACHED, color='grey', lw=0.8, ls=':',
+                 label=f'wall event r/a = {WALL_REACHED:g}')
     ax_r.set(xlabel='particle diameter D (um)', ylabel='maximum radial distance r/a',
              title='(a) maximum radial distance', ylim=(0, 1.02))
     ax_z.set(xlabel='particle diameter D (um)', ylabel='maximum axial distance z/a',
              title='(b) maximum axial distance', yscale='log')
-    ax_r.legend(fontsize=7)
-    fig.suptitle(f'{title}\nsolid: {READING_LABEL["B"]}; dashed: {READING_LABEL["A"]}',
-                 fontsize=9)
+    handles, labels = ax_r.get_legend_handles_labels()
+    ax_z.legend(handles, labels, fontsize=7, loc='center left', bbox_to_anchor=(1.02, 0.5))
+    gas = '; '.join(f'{("solid", "dashed")[k]}: {READING_LABEL[r]}'
+                    for k, r in enumerate(readings)) if len(readings) > 1 else \
+        READING_LABEL[readings[0]]
+    fig.suptitle(f'{title}\n{gas}', fontsize=9)
     save(fig, out, name, stack_columns(rows_all))
     return {f'threshold_um[{label},{reading}]': threshold_diameter(
         [row for row in rows if row['reading'] == reading])
@@ -104,14 +113,16 @@ def fig5_4(out, diameters=(1e-6, 25e-6, 50e-6)) -> dict:
                 summary[f'{reading},{d * 1e6:g}um,r0={row["r0_over_a"]}'] = (
                     row['fate'], round(row['max_r_over_a'], 3), round(row['max_z_over_a'], 4),
                     row['z_at_wall_over_a'])
-            ax.set(xscale='log', xlim=(Z0, 5.0), ylim=(0, 1.02), xlabel='axial distance z/a',
+            ax.set(xscale='log', xlim=(1e-4, 5.0), ylim=(0, 1.02), xlabel='axial distance z/a',
                    ylabel='radial distance r/a',
                    title=f'{d * 1e6:g} um, reading {reading}')
+            ax.axvline(Z0, color='grey', lw=0.6, ls='--')
             ax.axhline(1 / math.sqrt(2), color='grey', lw=0.6, ls=':')
             ax.legend(fontsize=6)
-    fig.suptitle('Fig. 5-4: BV trajectories, delta = 100, kappa = 0.05, drag only, '
-                 'start z/a = 0.001 with the gas velocity (dotted: mantle r = 0.707)',
-                 fontsize=9)
+    fig.suptitle('Fig. 5-4: BV trajectories, delta = 100, kappa = 0.05, drag only, start z/a = '
+                 '0.001 (dashed) with the gas velocity; dotted: mantle r/a = 0.707; wall event at '
+                 f'r/a = {WALL_REACHED:g}\ntop: {READING_LABEL["B"]}; bottom: '
+                 f'{READING_LABEL["A"]}', fontsize=9)
     save(fig, out, 'fig5_4', columns)
     return summary
 

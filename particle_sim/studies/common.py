@@ -30,7 +30,8 @@ SRM_GAS_DENSITY = 0.3  # kg/m^3: mu / nu = 3e-5 / 1e-4
 BV_READINGS = {'A': 0.0, 'B': SRM_GAS_DENSITY}  # gas.density per reading (0.0 = derived)
 READING_LABEL = {'A': 'reading A: gas from V (rho_f = 4.8e-3 kg/m^3)',
                  'B': 'reading B: SRM gas (rho_f = 0.3 kg/m^3)'}
-WALL_REACHED = 0.99  # r/a counted as "reaching the wall" (the no-slip layer stops the rest)
+WALL_REACHED = 0.99  # wall_radius_ratio of the BV sweeps: the engine's wall event at r = 0.99 a
+# (the no-slip layer of eq. 3.27 stops heavy particles just short of r = a)
 DEFAULT_OUT = Path('docs/figures')
 
 
@@ -73,8 +74,8 @@ def start_points(sc: Scenario, r_over_a: np.ndarray, z_over_a: float) -> np.ndar
 class Tracks:
     """Recorded trajectories: per particle id, the sampled states and its fate.
 
-    `fate[i]`: 'exit', 'wall_impact', 'headwall' (engine events), 'wall_reached' (r/a reached
-    the study's wall radius), or 'alive' (still in the chamber at the end).
+    `fate[i]`: 'exit', 'wall_impact' (r = wall_radius_ratio a), 'headwall' (engine events, the
+    state recorded at the located event), or 'alive' (still in the chamber at the end).
     """
 
     radius: float
@@ -108,13 +109,12 @@ class Tracks:
         return float(self.z(i)[hit[0]]) if len(hit) else math.nan
 
 
-def track(sim: Simulation, dt_out: float, t_end: float, wall_radius: float | None = None,
-          progress=None) -> Tracks:
+def track(sim: Simulation, dt_out: float, t_end: float, progress=None) -> Tracks:
     """Advance `sim` in steps of dt_out (s) up to t_end (s) or until no particle is left,
     recording every live particle's state after each step and at its event.
 
-    Particles reaching r/a >= wall_radius are removed as 'wall_reached'. `progress`: an optional
-    callable taking the fraction of t_end done (for tqdm)."""
+    The engine ends particles at its events (wall at r = wall_radius_ratio a, headwall, exit).
+    `progress`: an optional callable taking the fraction of t_end done (for tqdm)."""
     a = sim.scenario.radius
     chunks_t, chunks_id, chunks_s = [], [], []
     fate: dict[int, str] = {}
@@ -135,11 +135,6 @@ def track(sim: Simulation, dt_out: float, t_end: float, wall_radius: float | Non
             record(batch.t, batch.ids, batch.state)
         n = ps.n
         record(sim.t, ps.ids[:n], ps.state[:, :n].T)
-        if wall_radius is not None and n:
-            out = np.hypot(ps.state[0, :n], ps.state[1, :n]) / a >= wall_radius
-            for i in ps.ids[:n][out]:
-                fate[int(i)] = 'wall_reached'
-            ps.remove(out)
         if progress is not None:
             progress((sim.t - t0) / t_end)
     for i in ps.ids[:ps.n]:
@@ -190,7 +185,7 @@ def save(fig, out: Path, name: str, columns: dict[str, Any]) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     png = out / f'{name}.png'
-    fig.savefig(png, dpi=110)
+    fig.savefig(png, dpi=110, bbox_inches='tight')  # keeps outside legends and titles
     plt.close(fig)
     write_csv(out / f'{name}.csv', columns)
     return png
@@ -237,13 +232,15 @@ FORCE_LABELS = {'drag': 'drag', 'pressure_gradient': 'surface (pressure gradient
 def plot_force_history(ax, hist: dict, scale: float, columns: dict, case: str) -> None:
     """Each force's magnitude / scale against z/a on a log axis; appends to `columns`."""
     z = hist['z']
+    mags = {name: np.linalg.norm(hist[name], axis=1) / scale for name in FORCE_LABELS}
+    floor = 1e-12 * max(float(m.max()) for m in mags.values())  # below: round-off (zero slip)
     for name, label in FORCE_LABELS.items():
-        mag = np.linalg.norm(hist[name], axis=1) / scale
-        ax.plot(z, np.where(mag > 0, mag, np.nan), label=label)
+        mag = mags[name]
+        ax.plot(z, np.where(mag > floor, mag, np.nan), label=label)
         columns.setdefault('case', []).extend([case] * len(z))
         columns.setdefault('force', []).extend([name] * len(z))
         columns.setdefault('z_over_a', []).extend(z.tolist())
         columns.setdefault('r_over_a', []).extend(hist['r'].tolist())
         columns.setdefault('force_scaled', []).extend(mag.tolist())
     ax.set(yscale='log', xlabel='axial distance z/a', ylabel='|F| / (rho_f U^2 D^2)')
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.2), ncol=3)

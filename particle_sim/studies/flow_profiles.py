@@ -30,8 +30,9 @@ def fig3_3(out, kappa: float = 0.05, vortex_reynolds: float = 250.0, z: float = 
         ax.plot(R, u[:, k])
         ax.axhline(0.0, color='grey', lw=0.6)
         ax.set(xlabel='radial distance r/a', ylabel=f'{name} / U', title=f'{name}, z/a = {z:g}')
-    fig.suptitle(f'Fig. 3-3: bidirectional vortex, kappa = {kappa:g}, V = {vortex_reynolds:g}',
-                 fontsize=9)
+    fig.suptitle(f'Fig. 3-3: bidirectional vortex, kappa = {kappa:g}, V = {vortex_reynolds:g} '
+                 '(Table 3-2: U = 50 m/s, a = 0.1 m; velocities over U, the same for both gas '
+                 'readings)', fontsize=9)
     save(fig, out, 'fig3_3', {'r_over_a': R, 'u_r': u[:, 0], 'u_theta': u[:, 1],
                               'u_z': u[:, 2], 'z_over_a': np.full_like(R, z)})
     sign = np.sign(u[1:-5, 2])
@@ -44,12 +45,13 @@ def srm_profiles(out, z: float = 10.0, epsilons=(0.0, 0.001, 0.01)) -> dict:
     """SRM u_r and u_z against r/a: Taylor-Culick (eps = 0) and viscous eps = 0.001, 0.01."""
     fig, (ax_r, ax_z) = figure(2)
     columns: dict = {'r_over_a': R}
-    for eps in epsilons:
+    for k, eps in enumerate(epsilons):
         flow = SolidRocketMotor(eps, 'taylor_culick' if eps == 0 else 'viscous')
         u = _on_axis(flow, z)
         label = 'Taylor-Culick' if eps == 0 else f'viscous, eps = {eps:g}'
-        ax_r.plot(R, u[:, 0], label=label)
-        ax_z.plot(R, u[:, 2], label=label)
+        style = {'ls': ('-', '--', ':')[k % 3], 'lw': (3.0, 1.8, 1.8)[k % 3]}
+        ax_r.plot(R, u[:, 0], label=label, **style)
+        ax_z.plot(R, u[:, 2], label=label, **style)
         columns[f'u_r[eps={eps:g}]'] = u[:, 0]
         columns[f'u_z[eps={eps:g}]'] = u[:, 2]
     ax_r.set(xlabel='radial distance r/a', ylabel='u_r / U_w', title='radial velocity')
@@ -57,7 +59,8 @@ def srm_profiles(out, z: float = 10.0, epsilons=(0.0, 0.001, 0.01)) -> dict:
              title=f'axial velocity, z/a = {z:g}')
     ax_r.legend(fontsize=7)
     ax_z.legend(fontsize=7)
-    fig.suptitle('SRM mean flow (thesis §3.1, eqs. 3.11-3.12)', fontsize=9)
+    fig.suptitle('SRM mean flow (thesis §3.1, eqs. 3.11-3.12), a = 0.1 m, velocities over the '
+                 'wall injection velocity U_w; the three curves differ by < 1 %', fontsize=9)
     save(fig, out, 'srm_profiles', columns)
     return {'u_z_axis_over_z': {eps: float(columns[f'u_z[eps={eps:g}]'][0] / z)
                                 for eps in epsilons}}

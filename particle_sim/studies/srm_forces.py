@@ -33,7 +33,8 @@ RE_INJ = tuple(float(x) for x in np.geomspace(10.0, 100.0, 11))  # thesis Fig 4-
 
 def _reynolds_panel(ax, hists, labels, columns, panel):
     for hist, label in zip(hists, labels, strict=True):
-        ax.plot(hist['z'], hist['re_r'], label=label)
+        ax.plot(hist['z'], np.where(hist['re_r'] > 1e-8, hist['re_r'], np.nan),  # t = 0: no slip
+                label=label)
         n = len(hist['z'])
         columns.setdefault('panel', []).extend([panel] * n)
         columns.setdefault('case', []).extend([label] * n)
@@ -56,7 +57,7 @@ def fig4_1(out, deltas=(100.0, 500.0, 1000.0),
     ax_a.set_title('(a) D = 100 um')
     ax_b.set_title('(b) delta = 500')
     fig.suptitle('Fig. 4-1: SRM relative Reynolds number, U_w = 1 m/s, all forces, start '
-                 f'r/a = {R0}, z/a = {Z0}', fontsize=9)
+                 f'r/a = {R0}, z/a = {Z0}, gas rho_f = 0.3 kg/m^3', fontsize=9)
     save(fig, out, 'fig4_1', columns)
     return {'max_re_r_by_delta': {d: float(h['re_r'].max()) for d, h in zip(deltas, by_delta,
                                                                            strict=True)},
@@ -78,7 +79,8 @@ def _force_figure(out, name: str, wall_velocities) -> dict:
                        for k in ('drag', 'gravity', 'pressure_gradient', 'virtual_mass',
                                  'saffman', 'faxen')}
     fig.suptitle(f'Fig. {name[3:].replace("_", "-")}: forces on a 100 um particle in the SRM, '
-                 f'delta = 500, start r/a = {R0}, z/a = {Z0}', fontsize=9)
+                 f'delta = 500,\nstart r/a = {R0}, z/a = {Z0}, all forces, gas rho_f = 0.3 kg/m^3',
+                 fontsize=9)
     save(fig, out, name, columns)
     return {'median_force_N': summary}
 
@@ -147,8 +149,10 @@ def fig4_4(out, re_inj=RE_INJ) -> dict:
     ax.axvline(17.7, color='grey', ls='--', lw=0.8, label='thesis crossover 17.7')
     ax.set(xscale='log', yscale='log', xlabel='injection Reynolds number Re_inj = a U_w / nu',
            ylabel='|F| (N)',
-           title='Fig. 4-4: SRM forces at z/a = 10, r/a = 0.5, 100 um, delta = 500')
-    ax.legend(fontsize=7)
+           title='Fig. 4-4: SRM forces at z/a = 10, r/a = 0.5, 100 um, delta = 500\n'
+           '(gas fixed: nu = 1e-4 m^2/s, rho_f = 0.3 kg/m^3; U_w = Re_inj nu / a)')
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, loc='center left', bbox_to_anchor=(1.02, 0.5))
     save(fig, out, 'fig4_4', columns)
     return {'crossover_flow_lag_drag': cross, 'crossover_full_drag': cross_full,
             'drag_over_gravity_at_10': columns['drag_N'][0] / columns['gravity_N'][0]}

@@ -36,7 +36,7 @@ def srm_run(wall_velocity: float, z0: float, diameters=DIAMETERS, density_ratios
         ov['gravity'] = g
     key = (_builder, (('wall_velocity', wall_velocity), *sorted(ov.items())))
     return run_sweep(key, (R_INJECT,), z0, tuple(diameters), tuple(density_ratios), (None,),
-                     DT_OUT, T_END, None)
+                     DT_OUT, T_END)
 
 
 def exit_radii(wall_velocity: float, diameters=DIAMETERS, density_ratio: float = 500.0,
@@ -82,7 +82,9 @@ def _trajectory_figure(out, name: str, cases: list[tuple[float, float]], title: 
             ax_b.plot([row['z0_over_a'] for row in sub],
                       [row['final_r_over_a'] for row in sub], ls, marker='o', ms=3,
                       color=f'C{j}', label=f'{um(d)}, delta {delta:g}')
-    ax_a.set(xlabel='axial distance z/a', ylabel='radial distance r/a', ylim=(0, 1.02),
+    ax_a.set_xscale('symlog', linthresh=0.1, linscale=0.5)  # linear up to z/a = 0.1
+    ax_a.set(xlabel='axial distance z/a (linear below 0.1, log above)',
+             ylabel='radial distance r/a', ylim=(0, 1.02), xlim=(0, 20.0),
              title='(a) trajectories from z/a = 0.1, r/a = 0.99')
     ax_b.set(xlabel='injection station z0/a (at r/a = 0.99)',
              ylabel='r/a where the particle crosses z/a = 20', xscale='log', ylim=(0, 1.02),
@@ -128,14 +130,23 @@ def srm_checks(out, diameters=DIAMETERS) -> dict:
             rows_all += rows
             d = [row['diameter_um'] for row in rows]
             r = [row['final_r_over_a'] if row['fate'] == 'exit' else np.nan for row in rows]
-            ax.plot(d, r, marker='o', label=f'gravity {gravity}')
+            k = list(GRAVITY).index(gravity)
+            ax.plot(d, r, ('-', '--', ':')[k], marker='osD'[k], ms=(8, 6, 4)[k], color=f'C{k}',
+                    label=f'gravity {gravity}: exit')
+            other = [row for row in rows if row['fate'] != 'exit']
+            ax.plot([row['diameter_um'] for row in other],
+                    [row['final_r_over_a'] for row in other], 'osD'[k], ms=(8, 6, 4)[k],
+                    mfc='none', color=f'C{k}', ls='none',
+                    label=f'gravity {gravity}: wall/headwall' if other else None)
             summary[f'U_w={uw:g},gravity={gravity}'] = [
                 (row['diameter_um'], row['fate'], round(row['final_r_over_a'], 3))
                 for row in rows]
         ax.set(xscale='log', xlabel='particle diameter D (um)',
-               ylabel='r/a at z/a = 20 (exits only)', ylim=(0, 1.02),
+               ylabel='r/a at z/a = 20 (filled), at impact (open)', ylim=(0, 1.05),
                title=f'U_w = {uw:g} m/s, delta = 500, from r/a = 0.99, z/a = 0.1')
         ax.legend(fontsize=7)
-    fig.suptitle('SRM check: exit radius against size for the direction of gravity', fontsize=9)
+    fig.suptitle('SRM check: exit radius against size for the direction of gravity (axial -9.81 '
+                 'e_z, transverse -9.81 e_x, off), drag + gravity, gas rho_f = 0.3 kg/m^3',
+                 fontsize=9)
     save(fig, out, 'srm_checks', stack_columns(rows_all))
     return summary
