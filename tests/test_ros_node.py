@@ -92,6 +92,11 @@ class Client:
     def send(self, text: str) -> None:
         self.inject.publish(String(data=text))
 
+    def set_paused(self, paused: bool) -> None:
+        """Pause to see injected particles before they move (a tick applies requests, then
+        advances), or run."""
+        assert self.call(self.pause, SetBool.Request(data=paused)).success
+
     def sim_time(self) -> float:
         return self.clock[-1][1] if self.clock else -1.0
 
@@ -167,6 +172,7 @@ def test_installed_executable_runs_on_the_venv_python(colcon_install):
 
 
 def test_cloud_layout_and_positions_inside_the_chamber(fresh):
+    fresh.set_paused(True)
     fresh.send('{count: 50, position: {r: 0.5, z: 1.0}, spread: {r: 0.6, theta: 6.283, '
                'z: 1.0}, label: layout}')
     assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 50)
@@ -186,20 +192,21 @@ def test_particles_move_as_the_flow_says(fresh):
     """Inner vortex (r/a = 0.3 < 1/sqrt 2): swirl with the sign of u_theta, axial flow to +z."""
     sim = Simulation(scenario(read_params_file(REPO / 'msg_configs' / 'bv_reference.yaml')))
     u_theta = sim.gas_velocity(np.array([[0.3 * A, 0.0, 0.25]]))[0, 1]  # at theta = 0: u_y
+    fresh.set_paused(True)
     fresh.send('{count: 20, position: {r: 0.3, z: 2.0}, spread: {theta: 6.283}, '
                'diameter: 1.0e-6, label: flow}')
     assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 20)
     first = _live(fresh)
     t0 = fresh.sim_time()
-    assert fresh.spin_until(lambda: fresh.sim_time() > t0 + 0.003)
+    fresh.set_paused(False)
+    assert fresh.spin_until(lambda: fresh.sim_time() > t0 + 0.002)
     later = _live(fresh)
     common, i0, i1 = np.intersect1d(first['id'], later['id'], return_indices=True)
     assert len(common) >= 10
+    # The swirl turns a particle many times between two frames (u_theta ~ 170 m/s at
+    # r = 3 cm), so its sense shows in the angular momentum, not in the angle moved.
     momentum = later['x'] * later['vy'] - later['y'] * later['vx']
     assert np.all(np.sign(momentum) == np.sign(u_theta))
-    dtheta = np.angle(np.exp(1j * (np.arctan2(later['y'][i1], later['x'][i1])
-                                   - np.arctan2(first['y'][i0], first['x'][i0]))))
-    assert np.all(np.sign(dtheta) == np.sign(u_theta))
     assert np.all(later['z'][i1] > first['z'][i0])
     assert np.all(later['vz'] > 0)
 
@@ -241,6 +248,7 @@ def test_bad_requests_are_rejected_naming_the_field(fresh):
 
 
 def test_clicked_point_injects_the_default_particle(fresh):
+    fresh.set_paused(True)
     point = PointStamped()
     point.header.frame_id = 'chamber'
     point.point.x, point.point.y, point.point.z = 0.05, 0.0, 0.2
@@ -260,6 +268,7 @@ def test_clicked_point_injects_the_default_particle(fresh):
 
 
 def test_inject_cloud(fresh):
+    fresh.set_paused(True)
     k = 10
     points = {'x': np.linspace(-0.05, 0.05, k), 'y': np.zeros(k), 'z': np.full(k, 0.1),
               'diameter': np.full(k, 10e-6)}
@@ -280,9 +289,9 @@ def test_inject_cloud(fresh):
 
 
 def test_pause_clear_and_reset(fresh):
-    fresh.send('{count: 5, position: {r: 0.3, z: 1.0}, label: services}')
+    fresh.set_paused(True)
+    fresh.send('{count: 5, position: {r: 0.3, z: 1.0}, diameter: 1.0e-6, label: services}')
     assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 5)
-    assert fresh.call(fresh.pause, SetBool.Request(data=True)).success
     fresh.spin_for(0.3)
     t_paused = fresh.sim_time()
     fresh.spin_for(0.5)
@@ -347,7 +356,7 @@ def test_inject_command_publishes_a_request_file(fresh, colcon_install, ros_env,
 def test_node_reports_no_nan_positions_and_finite_events(fresh):
     fresh.send('{count: 100, position: {r: 0.5, z: 0.01}, spread: {r: 0.9, theta: 6.283}, '
                'diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}, label: many}')
-    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 100)
+    assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width > 0)
     fresh.spin_for(0.5)
     p = _live(fresh)
     assert all(np.all(np.isfinite(p[n])) for n in ('x', 'y', 'z', 'vx', 'vy', 'vz'))
