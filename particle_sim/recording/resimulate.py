@@ -1,0 +1,222 @@
+"""Re-running a recorded run from its bag and comparing it with the recorded particles.
+
+The bag holds what a run needs: the parameters (metadata ``particle_sim.parameters``, values as
+strings or JSON) and every injection request (``/particle_sim/inject``, std_msgs/String). The
+engine is deterministic given the parameters (the seed among them), the requests, the simulation
+times they were applied at and the sequence of ``advance(dt)`` calls, so re-running it reproduces
+the recorded clouds exactly, i.e. bit for bit after casting the engine's float64 to the cloud's
+float32.
+
+Replaying in file order is what recovers the times: a writer queues messages in the order it
+makes them, so a request comes after the cloud of the tick before it was applied and before the
+next one. ``particle-sim run`` logs requests at their simulation time; the node logs them at the
+wall-clock time they arrived and applies them at the start of the next tick, at the simulation
+time of the last cloud published before them. Both are "the current time" when the bag is read
+in order.
+
+The engine's result depends on ``dt`` itself, not only on the time reached, so the re-run
+advances in the recorder's increments: the output interval, taken as ``real_time_factor /
+publish_rate`` (the node), ``1 / publish_rate`` (``particle-sim run``) or, when neither rounds to
+the recorded stamp interval, that interval itself (``run --every S``); and a last, shorter step
+onto a stamp that is not a whole interval further (the end of ``run --duration``).
+
+Not in a bag, so not reproducible: parameter changes at run time, the node's ``~/reset`` and
+``~/clear`` services, and the ``~/inject_cloud`` and ``/clicked_point`` inputs (refused here).
+No rclpy: messages are decoded with ``mcap_ros2`` from the installed definitions.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
+
+from ..engine.particles import CapacityError
+from ..engine.request import RequestError, parse_request
+from ..engine.simulation import Simulation
+from ..physics.parameters import SPECS, ParameterError, check_value, scenario
+from .mcap_reader import iter_messages, read_metadata
+from .rerun_recorder import cloud_to_array
+from .schemas import message_definition
+
+__all__ = [
+    "PARAMETERS_METADATA",
+    "ResimulationError",
+    "ResimulationReport",
+    "parameters_from_metadata",
+    "resimulate",
+]
+
+PARAMETERS_METADATA = "particle_sim.parameters"
+PARTICLES_TOPIC = "/particle_sim/particles"
+INJECT_TOPIC = "/particle_sim/inject"
+UNSUPPORTED_INPUTS = ("/particle_sim/inject_cloud", "/clicked_point")
+
+
+class ResimulationError(ValueError):
+    """The bag cannot be re-simulated (no parameters, bad values, inputs not replayable)."""
+
+
+@dataclass
+class FrameMismatch:
+    """A recorded cloud the re-run does not reproduce: time (s) and what differs."""
+
+    t: float
+    reason: str
+
+
+@dataclass
+class ResimulationReport:
+    """Outcome of :func:`resimulate`; ``max_deviation`` in m (float32 positions)."""
+
+    frames: int = 0
+    requests: int = 0
+    rejected: int = 0
+    points: int = 0
+    max_deviation: float = 0.0
+    padded_frames: int = 0
+    mismatches: list[FrameMismatch] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.frames > 0 and not self.mismatches
+
+    @property
+    def warnings(self) -> list[str]:
+        if not self.padded_frames:
+            return []
+        return [f"{self.padded_frames} of {self.frames} recorded clouds hold more points than "
+                "live particles: the recorder wrote the engine's whole particle buffer (unused "
+                "slots included); they were compared as recorded"]
+
+
+def parameters_from_metadata(metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
+    """The run's parameters (dotted name -> value, each checked) from a bag's metadata."""
+    record = metadata.get(PARAMETERS_METADATA)
+    if not record:
+        raise ResimulationError(f"no {PARAMETERS_METADATA!r} metadata record in the bag")
+    params = {}
+    for name, text in record.items():
+        spec = SPECS.get(name)
+        if spec is None:
+            raise ResimulationError(f"parameter {name!r} in the bag is unknown to this version")
+        try:
+            value = text if isinstance(spec.default, str) else json.loads(text)
+            params[name] = check_value(name, value)
+        except (ValueError, ParameterError) as exc:
+            raise ResimulationError(f"parameter {name} = {text!r} in the bag: {exc}") from exc
+    return params
+
+
+def _ns(t: float) -> int:
+    return int(round(t * 1e9))
+
+
+class _Decoders:
+    """mcap_ros2 decoders by ROS type name, from the installed message definitions."""
+
+    def __init__(self) -> None:
+        self._factory = DecoderFactory()
+        self._decoders: dict[str, Any] = {}
+
+    def __call__(self, type_name: str, data: bytes) -> Any:
+        decoder = self._decoders.get(type_name)
+        if decoder is None:
+            schema = Schema(id=len(self._decoders) + 1, name=type_name, encoding="ros2msg",
+                            data=message_definition(type_name).encode())
+            decoder = self._decoders[type_name] = self._factory.decoder_for("cdr", schema)
+        return decoder(data)
+
+
+class _Clock:
+    """Advances a simulation onto recorded stamps in the recorder's increments."""
+
+    def __init__(self, sim: Simulation) -> None:
+        self.sim = sim
+        p = sim.scenario
+        self._candidates = (p["real_time_factor"] / p["publish_rate"], 1.0 / p["publish_rate"])
+        self.step: float | None = None
+
+    def _choose_step(self, interval_ns: int) -> float:
+        return next((c for c in self._candidates if _ns(c) == interval_ns), interval_ns / 1e9)
+
+    def advance_to(self, stamp_ns: int) -> list:
+        """Advance to the stamp; returns the event batches. Raises if time went backwards."""
+        sim = self.sim
+        now = _ns(sim.t)
+        if stamp_ns < now:
+            raise ResimulationError(
+                f"recorded time goes back from {now * 1e-9:.9f} s to {stamp_ns * 1e-9:.9f} s "
+                "(a ~/reset of the node, which a bag does not record)")
+        if stamp_ns > now and self.step is None:
+            self.step = self._choose_step(stamp_ns - now)
+        batches = []
+        while _ns(sim.t) < stamp_ns:
+            full = _ns(sim.t + self.step) <= stamp_ns
+            batches.append(sim.advance(self.step if full else stamp_ns / 1e9 - sim.t))
+        return batches
+
+
+def _compare(report: ResimulationReport, sim: Simulation, cloud: np.ndarray, t: float,
+             tolerance: float) -> None:
+    ps = sim.particles
+    width = len(cloud)
+    if width != ps.n:
+        if ps.n < width <= len(ps.ids):
+            report.padded_frames += 1  # compared as recorded: the slots are deterministic too
+        else:
+            report.mismatches.append(FrameMismatch(
+                t, f"{width} points recorded, {ps.n} particles live in the re-run"))
+            return
+    ids = ps.ids[:width]
+    if not np.array_equal(cloud["id"], ids):
+        differ = int(np.count_nonzero(cloud["id"] != ids))
+        report.mismatches.append(FrameMismatch(t, f"particle ids differ at {differ} points"))
+        return
+    resimulated = ps.state[:3, :width].astype(np.float32)
+    recorded = np.stack([cloud["x"], cloud["y"], cloud["z"]]).astype(np.float32)
+    deviation = float(np.max(np.abs(resimulated.astype(float) - recorded), initial=0.0))
+    report.points += width
+    report.max_deviation = max(report.max_deviation, deviation)
+    if not deviation <= tolerance:  # NaN too
+        report.mismatches.append(FrameMismatch(t, f"positions deviate by up to {deviation:.3g} m"))
+
+
+def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> ResimulationReport:
+    """Re-run the engine from a bag's parameters and requests; compare with its clouds.
+
+    ``tolerance`` (m): the largest position deviation accepted; 0 means equal at float32.
+    Raises ResimulationError if the bag cannot be re-simulated.
+    """
+    try:
+        sim = Simulation(scenario(parameters_from_metadata(read_metadata(path))))
+    except ParameterError as exc:
+        raise ResimulationError(f"parameters in the bag: {exc}") from exc
+    clock = _Clock(sim)
+    decode = _Decoders()
+    report = ResimulationReport()
+    topics = (PARTICLES_TOPIC, INJECT_TOPIC, *UNSUPPORTED_INPUTS)
+    for topic, type_name, _, data in iter_messages(path, topics):
+        if topic in UNSUPPORTED_INPUTS:
+            raise ResimulationError(f"the bag has input on {topic}: only {INJECT_TOPIC} "
+                                    "requests can be re-simulated")
+        msg = decode(type_name, data)
+        if topic == INJECT_TOPIC:
+            report.requests += 1
+            try:
+                sim.inject(parse_request(msg.data, sim.request_defaults()))
+            except (RequestError, CapacityError):
+                report.rejected += 1  # refused when recorded too: it changed nothing
+            continue
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        clock.advance_to(stamp_ns)
+        report.frames += 1
+        _compare(report, sim, cloud_to_array(msg), stamp_ns * 1e-9, tolerance)
+    if report.frames == 0:
+        raise ResimulationError(f"no {PARTICLES_TOPIC} messages in the bag")
+    return report
