@@ -193,7 +193,9 @@ def test_particles_move_as_the_flow_says(fresh):
     sim = Simulation(scenario(read_params_file(REPO / 'msg_configs' / 'bv_reference.yaml')))
     u_theta = sim.gas_velocity(np.array([[0.3 * A, 0.0, 0.25]]))[0, 1]  # at theta = 0: u_y
     fresh.set_paused(True)
-    fresh.send('{count: 20, position: {r: 0.3, z: 2.0}, spread: {theta: 6.283}, '
+    # from z/a = 0.5 the gas needs ~15 ms (9 ticks at RTF 0.05) to carry them out: a loaded
+    # machine may deliver a later cloud than the first one past t0 + 2 ms
+    fresh.send('{count: 20, position: {r: 0.3, z: 0.5}, spread: {theta: 6.283}, '
                'diameter: 1.0e-6, label: flow}')
     assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 20)
     first = _live(fresh)

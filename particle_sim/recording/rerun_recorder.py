@@ -154,11 +154,12 @@ class RerunRecorder:
         if not self._at(t):
             return
         colours = diameter_colours(diameters) if colour_by == "diameter" else _id_colours(ids)
-        self._stream.log(
-            "world/particles",
-            rr.Points3D(positions, radii=_display_radii(diameters), colors=colours),
-            rr.AnyValues(particle_id=np.asarray(ids, dtype=np.uint32)),
-        )
+        points = rr.Points3D(positions, radii=_display_radii(diameters), colors=colours)
+        if len(ids) == 0:  # an empty chamber: AnyValues refuses an empty batch
+            self._stream.log("world/particles", points)
+            return
+        self._stream.log("world/particles", points,
+                         rr.AnyValues(particle_id=np.asarray(ids, dtype=np.uint32)))
 
     def log_trails(self, t: float, strips: Sequence[np.ndarray]) -> None:
         """Trails at time t (s): one (K, 3) array of positions (m) per particle."""
