@@ -81,3 +81,15 @@ def test_bad_request_is_refused_by_field(tmp_path):
     assert out.returncode == 2
     assert 'diameter' in out.stderr
     assert not (tmp_path / 'ev.jsonl').exists()  # nothing written for a refused run
+
+
+def test_recorded_clouds_hold_the_live_particles(tmp_path, request_file):
+    from particle_sim.recording.mcap_reader import decode, iter_messages
+
+    out = particle_sim('run', '--params', BV, '--request', request_file, '--until-done',
+                       '--every', '0.01', '--mcap', 'run.mcap', cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    widths = [decode(m.type_name, m.data).width for m in iter_messages(tmp_path / 'run.mcap')
+              if m.topic == '/particle_sim/particles']
+    assert widths[0] == 40 and widths[-1] == 0
+    assert widths == sorted(widths, reverse=True)

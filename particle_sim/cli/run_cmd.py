@@ -115,7 +115,8 @@ class Outputs:
 
             stamp = int(round(t * 1e9))
             self.mcap.write(f'{NAMESPACE}/particles',
-                            particle_cloud(ps.state, ps.diameter, ps.ids, stamp, self.frame_id),
+                            particle_cloud(ps.state[:, :ps.n], ps.diameter[:ps.n],
+                                           ps.ids[:ps.n], stamp, self.frame_id),
                             stamp)
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
