@@ -95,8 +95,6 @@ def _resimulate(bag: Path, tolerance: float) -> int:
         report = resimulate(bag, tolerance)
     except ResimulationError as exc:
         return _error(f'{bag}: cannot re-simulate: {exc}')
-    for warning in report.warnings:
-        print(f'particle-sim replay: warning: {warning}', file=sys.stderr)
     verdict = 'reproduced' if report.ok else 'MISMATCH'
     print(f'resimulate: {verdict}: {report.frames} frames, {report.points} points, '
           f'{report.requests} requests ({report.rejected} refused); max position deviation '

@@ -79,20 +79,11 @@ class ResimulationReport:
     rejected: int = 0
     points: int = 0
     max_deviation: float = 0.0
-    padded_frames: int = 0
     mismatches: list[FrameMismatch] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
         return self.frames > 0 and not self.mismatches
-
-    @property
-    def warnings(self) -> list[str]:
-        if not self.padded_frames:
-            return []
-        return [f"{self.padded_frames} of {self.frames} recorded clouds hold more points than "
-                "live particles: the recorder wrote the engine's whole particle buffer (unused "
-                "slots included); they were compared as recorded"]
 
 
 def parameters_from_metadata(metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
@@ -167,12 +158,9 @@ def _compare(report: ResimulationReport, sim: Simulation, cloud: np.ndarray, t: 
     ps = sim.particles
     width = len(cloud)
     if width != ps.n:
-        if ps.n < width <= len(ps.ids):
-            report.padded_frames += 1  # compared as recorded: the slots are deterministic too
-        else:
-            report.mismatches.append(FrameMismatch(
-                t, f"{width} points recorded, {ps.n} particles live in the re-run"))
-            return
+        report.mismatches.append(FrameMismatch(
+            t, f"{width} points recorded, {ps.n} particles live in the re-run"))
+        return
     ids = ps.ids[:width]
     if not np.array_equal(cloud["id"], ids):
         differ = int(np.count_nonzero(cloud["id"] != ids))
