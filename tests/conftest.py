@@ -1,7 +1,9 @@
 """Shared fixtures: the ROS environment of graph tests, and a colcon build of the package.
 
 Every process joining a ROS graph runs with localhost-only discovery and a domain id chosen per
-test module from the pid (1..100), so parallel runs and other machines stay apart.
+test module from the pid, so parallel runs and other machines stay apart: in 1..100, or in the
+range a module names in `DOMAIN_RANGE` (low, high), or in the range the environment variable
+`PARTICLE_SIM_TEST_DOMAINS` (`low-high`) gives for every module.
 """
 
 from __future__ import annotations
@@ -18,9 +20,19 @@ REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 
 
-def domain_id_for(name: str, offset: int = 0) -> int:
-    """A ROS_DOMAIN_ID in 1..100 from the pid and a name (a test module)."""
-    return 1 + (os.getpid() + zlib.crc32(name.encode()) + offset) % 100
+def _domain_range() -> tuple[int, int]:
+    text = os.environ.get('PARTICLE_SIM_TEST_DOMAINS', '1-100')
+    low, high = (int(v) for v in text.split('-'))
+    return low, high
+
+
+def domain_id_for(name: str, offset: int = 0, domains: tuple[int, int] | None = None) -> int:
+    """A ROS_DOMAIN_ID in `domains` (low, high; default 1..100 or PARTICLE_SIM_TEST_DOMAINS)
+    from the pid and a name (a test module)."""
+    if os.environ.get('PARTICLE_SIM_TEST_DOMAINS'):
+        domains = _domain_range()
+    low, high = domains or _domain_range()
+    return low + (os.getpid() + zlib.crc32(name.encode()) + offset) % (high - low + 1)
 
 
 @pytest.fixture(scope='module')
@@ -28,7 +40,8 @@ def ros_env(request) -> dict[str, str]:
     """Sets ROS_DOMAIN_ID (per module) and localhost discovery in os.environ for this module's
     rclpy, and returns the environment for the processes it starts."""
     saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
-    os.environ['ROS_DOMAIN_ID'] = str(domain_id_for(request.module.__name__))
+    os.environ['ROS_DOMAIN_ID'] = str(domain_id_for(
+        request.module.__name__, domains=getattr(request.module, 'DOMAIN_RANGE', None)))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('AMENT_PREFIX_PATH', str(VENV_BIN.parent))
     yield dict(os.environ)

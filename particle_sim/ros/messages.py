@@ -125,6 +125,73 @@ def cloud_to_arrays(msg) -> dict[str, np.ndarray]:
                                       else points[name].dtype) for name in names}
 
 
+def outside_chamber(x: np.ndarray, y: np.ndarray, z: np.ndarray, radius: float,
+                    length: float) -> tuple[str, str] | None:
+    """(field, reason) if a point (m) is not finite or not strictly inside the chamber, else
+    None."""
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
+        return 'x, y, z', 'must be finite'
+    if np.any(np.hypot(x, y) >= radius):
+        return 'x, y', f'outside the chamber (r >= a = {radius} m)'
+    if np.any((z <= 0.0) | (z >= length)):
+        return 'z', f'outside the chamber (z must be in (0, L = {length} m))'
+    return None
+
+
+@dataclass(frozen=True)
+class CloudBatch:
+    """A validated `~/inject_cloud` batch: positions (k, 3) m, velocities (k, 3) m/s or None
+    (the gas velocity), diameters (k,) m, densities (k,) kg/m^3, all finite."""
+
+    positions: np.ndarray
+    velocities: np.ndarray | None
+    diameters: np.ndarray
+    densities: np.ndarray
+
+
+def cloud_batch(msg, frame_id: str, radius: float, length: float, max_count: int,
+                diameter: float, density: float) -> CloudBatch:
+    """The particles of an `~/inject_cloud` PointCloud2, or CloudError naming the field.
+
+    Refused: another frame than `frame_id`, a layout `cloud_to_arrays` refuses, no x, y or z, no
+    points or more than `max_count`, a point not strictly inside the chamber (radius, length m),
+    some but not all of vx, vy, vz, non-finite values, a diameter outside (0, 0.01] m, a density
+    that is not positive. Missing diameter and density fields take `diameter` (m) and `density`
+    (kg/m^3).
+    """
+    if msg.header.frame_id != frame_id:
+        raise CloudError('header.frame_id', f'{msg.header.frame_id!r} is not {frame_id!r}')
+    f = cloud_to_arrays(msg)
+    for name in ('x', 'y', 'z'):
+        if name not in f:
+            raise CloudError(name, 'missing (x, y, z are required)')
+    k = len(f['x'])
+    if k == 0:
+        raise CloudError('width', 'no points')
+    if k > max_count:
+        raise CloudError('width', f'{k} points exceed max_request_count {max_count}')
+    outside = outside_chamber(f['x'], f['y'], f['z'], radius, length)
+    if outside:
+        raise CloudError(*outside)
+    given = [name for name in ('vx', 'vy', 'vz') if name in f]
+    velocities = None
+    if given:
+        if len(given) < 3:
+            missing = next(n for n in ('vx', 'vy', 'vz') if n not in f)
+            raise CloudError(missing, 'missing (give all of vx, vy, vz or none)')
+        velocities = np.column_stack([f['vx'], f['vy'], f['vz']]).astype(float)
+        if not np.all(np.isfinite(velocities)):
+            raise CloudError('vx, vy, vz', 'must be finite')
+    diameters = f['diameter'].astype(float) if 'diameter' in f else np.full(k, diameter)
+    if not np.all((diameters > 0.0) & (diameters <= 1e-2)):
+        raise CloudError('diameter', 'must be in (0, 0.01] m')
+    densities = f['density'].astype(float) if 'density' in f else np.full(k, density)
+    if not np.all(np.isfinite(densities) & (densities > 0.0)):
+        raise CloudError('density', 'must be positive and finite')
+    positions = np.column_stack([f['x'], f['y'], f['z']]).astype(float)
+    return CloudBatch(positions, velocities, diameters, densities)
+
+
 @dataclass(frozen=True)
 class MarkerSpec:
     """One visualization_msgs/Marker of the kinds the node publishes (identity pose, no text).

@@ -1,10 +1,11 @@
 """The `particle_sim` node: the engine on a wall-clock timer, injection in, particles out.
 
 Each tick (`publish_rate`, steady wall clock): apply the injection requests queued since the
-last tick, advance the engine by `real_time_factor / publish_rate` simulated seconds (unless
-paused), publish /clock, `~/particles` and `~/events`, and at their own rates `~/markers` and
-/diagnostics. A tick that overruns its period is not queued: rcl skips the missed periods, and
-the achieved real-time factor in /diagnostics shows it. Header stamps are simulation time.
+last tick (for at most `REQUEST_BUDGET` of the period), advance the engine by
+`real_time_factor / publish_rate` simulated seconds (unless paused), publish /clock,
+`~/particles` and `~/events`, and at their own rates `~/markers` and /diagnostics. A tick that
+overruns its period is not queued: rcl skips the missed periods, and the achieved real-time
+factor in /diagnostics shows it. Header stamps are simulation time.
 
 QoS (all reliable, volatile unless said):
 - `~/particles` depth 5: reliable, so a bag or a test sees every frame while the queue stays
@@ -15,17 +16,32 @@ QoS (all reliable, volatile unless said):
 - `~/events` depth 1000: a boundary crossing of many particles arrives as a burst.
 - `/diagnostics` depth 10, `/clock` depth 1, inputs depth 100 (`~/inject_cloud` 10).
 
+Hostile input and overload (SPEC §4): every input is validated in its callback; a refusal is a
+`rejected` event naming the field and the reason, a warning in the log and a count in
+/diagnostics (`rejected_requests`, and per source and field `rejected.<source>.<field>`). Valid
+requests wait in a queue of at most `MAX_QUEUED_REQUESTS`; a request arriving at a full queue is
+dropped unparsed (counted in `dropped_requests`, the /diagnostics status says "shedding"). A
+tick applies queued requests for at most `REQUEST_BUDGET` of its period and leaves the rest
+queued, so a flood costs requests, not the tick rate. Every request received is injected,
+rejected or dropped, and /diagnostics counts all four (`requests_received` = `requests_injected`
++ `rejected_requests` + `dropped_requests` once the queue is empty). A particle whose state
+becomes non-finite is removed by the engine with an `invalid` event (counted as `invalid`).
+
 Recording: with `record.mcap` set, every published message is written to the MCAP as the bytes
 that were published, with the wall clock as log time, and every injection input as received;
 with `record.rrd` set, particles, trails, impacts and the live/impact/confinement series go to a
-Rerun recording. Both are closed on shutdown.
+Rerun recording. Both are closed on shutdown (SIGINT, SIGTERM). A recording that cannot be
+opened stops the node at start (exit status 2, "cannot record: ..." in the log); one that fails
+while running (disk full) is reported (error log, a `recording_failed` event, `recording` in
+/diagnostics) and stopped, while the simulation goes on.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
-from collections import deque
+from collections import Counter, deque
 from typing import Any
 
 import numpy as np
@@ -47,13 +63,16 @@ from visualization_msgs.msg import MarkerArray
 from ..engine.particles import CapacityError
 from ..engine.request import RequestError, parse_request, request_to_dict
 from ..engine.simulation import Simulation
-from ..engine.stepper import EXIT, HEADWALL, WALL
+from ..engine.stepper import EXIT, HEADWALL, INVALID, WALL
 from ..physics.parameters import ParameterError, scenario
+from ..recording.mcap_writer import RecordingError
 from . import messages
 from .cdr import CdrWriter
 from .parameters import check_changes, declare_parameters
 
 MAX_QUEUED_REQUESTS = 1000
+REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
+MAX_REJECTION_KEYS = 64  # distinct (source, field) counters; field names come from the input
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 DIAGNOSTICS_PERIOD = 1.0  # s
@@ -91,13 +110,19 @@ class ParticleSimNode(Node):
         self.sim = Simulation(scenario(params))
         self.frame_id = params['frame_id']
         self.paused = False
-        self.counts = dict.fromkeys(('injected', 'rejected', 'dropped', 'wall_impact',
-                                     'headwall', 'exit'), 0)
+        self.counts = dict.fromkeys(('received', 'injected_requests', 'injected', 'rejected',
+                                     'dropped', 'wall_impact', 'headwall', 'exit', 'invalid'),
+                                    0)
+        self._rejections: Counter[str] = Counter()
+        self._dropped_reported = 0
+        self._recording_error = ''
         self._queue: deque[tuple[str, str, Any]] = deque()
         self._impacts = np.zeros((0, 3))
         self._impact_diameters = np.zeros(0)
         self._trails = messages.Trails(params['trail_length'])
         self._tick_ms: deque[float] = deque(maxlen=TICK_WINDOW)
+        self._tick_interval_ms: deque[float] = deque(maxlen=TICK_WINDOW)
+        self._last_tick = 0.0
         self._progress: deque[tuple[float, float]] = deque()
         self._next_markers = 0.0
         self._next_diagnostics = 0.0
@@ -181,29 +206,55 @@ class ParticleSimNode(Node):
         return pub
 
     def close_recorders(self) -> None:
-        """Finish the MCAP and the .rrd (idempotent)."""
+        """Finish the MCAP and the .rrd (idempotent); a failed MCAP is reported, not raised."""
         for recorder in (self._mcap, self._rrd):
             if recorder is not None:
-                recorder.close()
+                try:
+                    recorder.close()
+                except RecordingError as exc:
+                    self.get_logger().error(f'recording failed: {exc}')
+
+    def _recording_failed(self, exc: RecordingError) -> None:
+        """Stop recording after an I/O error; the file stays readable to its last chunk."""
+        self._recording_error = str(exc)
+        self.get_logger().error(f'{exc}; recording stopped, the simulation goes on')
+        self._mcap = None
+        self._event({'type': 'recording_failed', 'reason': str(exc), 't': self.sim.t})
 
     # -- output ---------------------------------------------------------------------------------
 
     def _send(self, pub, data: bytes) -> None:
         """Publish CDR bytes and record the same bytes."""
         pub.publish(data)
+        self._record(pub.topic_name, data)
+
+    def _record(self, topic: str, data: bytes) -> None:
         if self._mcap is not None:
-            self._mcap.write(pub.topic_name, data, time.time_ns())
+            try:
+                self._mcap.write(topic, data, time.time_ns())
+            except RecordingError as exc:
+                self._recording_failed(exc)
 
     def _record_input(self, sub, msg) -> None:
         if self._mcap is not None:
-            self._mcap.write(sub.topic_name, serialize_message(msg), time.time_ns())
+            self._record(sub.topic_name, serialize_message(msg))
 
     def _event(self, event: dict[str, Any]) -> None:
-        self._send(self._pub_events, _string_bytes(json.dumps(event)))
+        try:
+            text = json.dumps(event, allow_nan=False)
+        except ValueError:  # a non-finite value (an `invalid` particle): null, valid JSON
+            text = json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v
+                               for k, v in event.items()})
+        self._send(self._pub_events, _string_bytes(text))
 
     def _reject(self, source: str, field: str, reason: str, label: str = '') -> None:
         self.counts['rejected'] += 1
-        self.get_logger().warning(f'{source}: rejected ({field or "request"}: {reason})')
+        key = f'rejected.{source}.{field or "request"}'
+        if key not in self._rejections and len(self._rejections) >= MAX_REJECTION_KEYS:
+            key = f'rejected.{source}.other'
+        self._rejections[key] += 1
+        self.get_logger().warning(f'{source}: rejected ({field or "request"}: {reason})',
+                                  throttle_duration_sec=1.0)
         self._event({'type': 'rejected', 'source': source, 'field': field, 'reason': reason,
                      'label': label, 't': self.sim.t})
 
@@ -231,24 +282,38 @@ class ParticleSimNode(Node):
     def _publish_diagnostics(self, stamp: int) -> None:
         ticks = np.array(self._tick_ms) if self._tick_ms else np.zeros(1)
         p50, p99 = np.percentile(ticks, [50, 99])
+        intervals = np.array(self._tick_interval_ms) if self._tick_interval_ms else np.zeros(1)
         achieved = self._achieved_rtf()
         period_ms = 1e3 / self._rate()
         requested = self._param('real_time_factor')
-        ok = self.paused or (p99 <= period_ms and achieved >= 0.9 * requested)
+        c = self.counts
+        shedding = c['dropped'] > self._dropped_reported
+        self._dropped_reported = c['dropped']
+        behind = not self.paused and (p99 > period_ms or achieved < 0.9 * requested)
+        problems = [text for bad, text in ((behind, 'falling behind real time'),
+                                           (shedding, 'overloaded: shedding requests'),
+                                           (bool(self._recording_error), 'recording failed'))
+                    if bad]
         values = {
             'live_particles': self.sim.particles.n, 'sim_time_s': f'{self.sim.t:.6f}',
             'tick_ms_p50': f'{p50:.3f}', 'tick_ms_p99': f'{p99:.3f}',
+            'tick_interval_ms_p99': f'{np.percentile(intervals, 99):.3f}',
+            'tick_interval_ms_max': f'{intervals.max():.3f}',
             'tick_period_ms': f'{period_ms:.3f}', 'real_time_factor': requested,
             'real_time_factor_achieved': f'{achieved:.4g}', 'paused': self.paused,
-            'injected': self.counts['injected'], 'rejected_requests': self.counts['rejected'],
-            'dropped_requests': self.counts['dropped'], 'queued_requests': len(self._queue),
-            'wall_impacts': self.counts['wall_impact'], 'headwall': self.counts['headwall'],
-            'exits': self.counts['exit'],
+            'injected': c['injected'], 'requests_received': c['received'],
+            'requests_injected': c['injected_requests'], 'rejected_requests': c['rejected'],
+            'dropped_requests': c['dropped'], 'queued_requests': len(self._queue),
+            'max_queued_requests': MAX_QUEUED_REQUESTS, 'shedding': shedding,
+            'wall_impacts': c['wall_impact'], 'headwall': c['headwall'], 'exits': c['exit'],
+            'invalid': c['invalid'],
+            'recording': self._recording_error or ('on' if self._mcap is not None else 'off'),
+            **dict(sorted(self._rejections.items())),
         }
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
+            level=DiagnosticStatus.WARN if problems else DiagnosticStatus.OK,
             name='particle_sim: simulation', hardware_id='particle_sim',
-            message='ok' if ok else 'falling behind real time',
+            message='; '.join(problems) or 'ok',
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
@@ -263,8 +328,12 @@ class ParticleSimNode(Node):
     def _publish_events(self, batch) -> None:
         if not len(batch):
             return
-        for kind, name in ((WALL, 'wall_impact'), (HEADWALL, 'headwall'), (EXIT, 'exit')):
+        for kind, name in ((WALL, 'wall_impact'), (HEADWALL, 'headwall'), (EXIT, 'exit'),
+                           (INVALID, 'invalid')):
             self.counts[name] += batch.count(kind)
+        if batch.count(INVALID):
+            self.get_logger().warning(f'{batch.count(INVALID)} particle(s) removed: non-finite '
+                                      'state (invalid event)', throttle_duration_sec=1.0)
         wall = batch.kind == WALL
         if wall.any():
             cap = max(self._param('markers.max_particles'), 1)
@@ -280,7 +349,10 @@ class ParticleSimNode(Node):
 
     def _on_tick(self) -> None:
         start = time.perf_counter()
-        self._apply_requests()
+        if self._last_tick:
+            self._tick_interval_ms.append(1e3 * (start - self._last_tick))
+        self._last_tick = start
+        self._apply_requests(start + REQUEST_BUDGET / self._rate())
         if not self.paused:
             self._publish_events(self.sim.advance(self._param('real_time_factor') / self._rate()))
         sim, ps = self.sim, self.sim.particles
@@ -312,8 +384,10 @@ class ParticleSimNode(Node):
         impacts = self.counts['wall_impact']
         self._rrd.log_scalars(t, ps.n, impacts, 1.0 - impacts / seen if seen else 1.0)
 
-    def _apply_requests(self) -> None:
-        while self._queue:
+    def _apply_requests(self, deadline: float) -> None:
+        """Apply queued requests until the queue is empty or `deadline` (perf_counter s) has
+        passed; the rest wait for the next tick."""
+        while self._queue and time.perf_counter() < deadline:
             source, label, payload = self._queue.popleft()
             try:
                 if source == 'inject':
@@ -324,102 +398,73 @@ class ParticleSimNode(Node):
                 self._reject(source, 'count', str(exc), label)
                 continue
             self.counts['injected'] += len(ids)
+            self.counts['injected_requests'] += 1
             self._event({'type': 'injected', 'source': source, 'label': label,
                          'count': len(ids), 'first_id': int(ids[0]), 'last_id': int(ids[-1]),
                          't': self.sim.t})
 
-    def _enqueue(self, source: str, label: str, payload: Any) -> None:
-        if len(self._queue) >= MAX_QUEUED_REQUESTS:
-            self.counts['dropped'] += 1
-            self.get_logger().warning(f'{source}: request dropped, {MAX_QUEUED_REQUESTS} queued',
-                                      throttle_duration_sec=1.0)
-            return
-        self._queue.append((source, label, payload))
+    def _admit(self, source: str) -> bool:
+        """Count a received request; False (dropped, counted) if the queue is full."""
+        self.counts['received'] += 1
+        if len(self._queue) < MAX_QUEUED_REQUESTS:
+            return True
+        self.counts['dropped'] += 1
+        self.get_logger().warning(f'{source}: request dropped, {MAX_QUEUED_REQUESTS} queued '
+                                  f'({self.counts["dropped"]} dropped in all)',
+                                  throttle_duration_sec=1.0)
+        return False
 
     # -- inputs ---------------------------------------------------------------------------------
 
     def _on_inject(self, msg: String) -> None:
         self._record_input(self._sub_inject, msg)
+        if not self._admit('inject'):
+            return
         try:
             request = parse_request(msg.data, self.sim.request_defaults())
         except RequestError as exc:
             self._reject('inject', exc.field, exc.reason)
             return
         self.get_logger().debug(f'inject: {request_to_dict(request)}')
-        self._enqueue('inject', request.label, request)
+        self._queue.append(('inject', request.label, request))
 
-    def _inside(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[str, str] | None:
-        """(field, reason) if a point is not strictly inside the chamber, else None."""
+    def _default_density(self) -> float:
         sc = self.sim.scenario
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
-            return 'x, y, z', 'must be finite'
-        if np.any(np.hypot(x, y) >= sc.radius):
-            return 'x, y', f'outside the chamber (r >= a = {sc.radius} m)'
-        if np.any((z <= 0.0) | (z >= sc.length)):
-            return 'z', f'outside the chamber (z must be in (0, L = {sc.length} m))'
-        return None
+        return sc.particle_density(sc['particle.density_ratio'])
 
     def _on_inject_cloud(self, msg: PointCloud2) -> None:
         self._record_input(self._sub_cloud, msg)
+        if not self._admit('inject_cloud'):
+            return
+        sc = self.sim.scenario
         try:
-            payload = self._cloud_particles(msg)
+            b = messages.cloud_batch(msg, self.frame_id, sc.radius, sc.length,
+                                     self._param('max_request_count'),
+                                     sc['particle.diameter'], self._default_density())
         except messages.CloudError as exc:
             self._reject('inject_cloud', exc.field, exc.reason)
             return
-        self._enqueue('inject_cloud', 'inject_cloud', payload)
-
-    def _cloud_particles(self, msg: PointCloud2):
-        """(positions, velocities or None, diameters, densities) of a cloud, or CloudError."""
-        if msg.header.frame_id != self.frame_id:
-            raise messages.CloudError('header.frame_id', f'{msg.header.frame_id!r} is not '
-                                      f'{self.frame_id!r}')
-        f = messages.cloud_to_arrays(msg)
-        for name in ('x', 'y', 'z'):
-            if name not in f:
-                raise messages.CloudError(name, 'missing (x, y, z are required)')
-        k = len(f['x'])
-        if k == 0:
-            raise messages.CloudError('width', 'no points')
-        cap = self._param('max_request_count')
-        if k > cap:
-            raise messages.CloudError('width', f'{k} points exceed max_request_count {cap}')
-        outside = self._inside(f['x'], f['y'], f['z'])
-        if outside:
-            raise messages.CloudError(*outside)
-        given = [name for name in ('vx', 'vy', 'vz') if name in f]
-        velocities = None
-        if given:
-            if len(given) < 3:
-                missing = next(n for n in ('vx', 'vy', 'vz') if n not in f)
-                raise messages.CloudError(missing, 'missing (give all of vx, vy, vz or none)')
-            velocities = np.column_stack([f['vx'], f['vy'], f['vz']])
-            if not np.all(np.isfinite(velocities)):
-                raise messages.CloudError('vx, vy, vz', 'must be finite')
-        sc = self.sim.scenario
-        diameters = f.get('diameter', np.full(k, sc['particle.diameter']))
-        if not np.all((diameters > 0.0) & (diameters <= 1e-2)):
-            raise messages.CloudError('diameter', 'must be in (0, 0.01] m')
-        densities = f.get('density', np.full(k, sc.particle_density(sc['particle.density_ratio'])))
-        if not np.all(np.isfinite(densities) & (densities > 0.0)):
-            raise messages.CloudError('density', 'must be positive and finite')
-        positions = np.column_stack([f['x'], f['y'], f['z']])
-        return positions, velocities, diameters, densities
+        self._queue.append(('inject_cloud', 'inject_cloud',
+                            (b.positions, b.velocities, b.diameters, b.densities)))
 
     def _on_clicked_point(self, msg: PointStamped) -> None:
         self._record_input(self._sub_clicked, msg)
+        if not self._admit('clicked_point'):
+            return
         if msg.header.frame_id != self.frame_id:
             self._reject('clicked_point', 'header.frame_id',
                          f'{msg.header.frame_id!r} is not {self.frame_id!r}')
             return
         p = msg.point
-        outside = self._inside(np.array([p.x]), np.array([p.y]), np.array([p.z]))
+        sc = self.sim.scenario
+        outside = messages.outside_chamber(np.array([p.x]), np.array([p.y]), np.array([p.z]),
+                                           sc.radius, sc.length)
         if outside:
             self._reject('clicked_point', 'point', outside[1])
             return
-        sc = self.sim.scenario
-        self._enqueue('clicked_point', 'clicked_point', (
+        self._queue.append(('clicked_point', 'clicked_point', (
             np.array([[p.x, p.y, p.z]]), None, np.array([sc['particle.diameter']]),
-            np.array([sc.particle_density(sc['particle.density_ratio'])])))
+            np.array([self._default_density()]))))
 
     # -- services -------------------------------------------------------------------------------
 
@@ -433,6 +478,8 @@ class ParticleSimNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
         self.sim.reset()
         self.counts.update(dict.fromkeys(self.counts, 0))
+        self._rejections.clear()
+        self._dropped_reported = 0
         self._forget_particles()
         response.success, response.message = True, 'reset: no particles, simulation time 0'
         return response
@@ -489,6 +536,9 @@ def main(args: list[str] | None = None) -> None:
         pass
     except ParameterError as exc:
         rclpy.logging.get_logger('particle_sim').fatal(f'bad parameter {exc}')
+        raise SystemExit(2) from None
+    except RecordingError as exc:
+        rclpy.logging.get_logger('particle_sim').fatal(f'cannot record: {exc}')
         raise SystemExit(2) from None
     finally:
         if node is not None:

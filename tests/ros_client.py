@@ -1,0 +1,161 @@
+"""The test's side of a ROS graph with the colcon-installed node: starting and stopping the node
+process, a client node (publishers, subscriptions, service clients), and input messages."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from conftest import install_env
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
+
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def node_executable(install: Path) -> Path:
+    return install / 'particle_sim' / 'lib' / 'particle_sim' / 'particle_sim_node'
+
+
+def installed_params(install: Path, name: str = 'bv_reference.yaml') -> Path:
+    return install / 'particle_sim' / 'share' / 'particle_sim' / 'msg_configs' / name
+
+
+def start_node(install: Path, env: dict[str, str], *overrides: str,
+               params: str = 'bv_reference.yaml', **popen) -> subprocess.Popen:
+    """The installed `particle_sim_node` with an installed params file and `-p` overrides
+    (`name:=value`), output (stdout and stderr) on a text pipe."""
+    cmd = [str(node_executable(install)), '--ros-args', '--params-file',
+           str(installed_params(install, params))]
+    for override in overrides:
+        cmd += ['-p', override]
+    return subprocess.Popen(cmd, env=install_env(install, env), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **popen)
+
+
+def stop_node(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 20.0) -> str:
+    """Send `sig` and wait; returns the node's output."""
+    proc.send_signal(sig)
+    out, _ = proc.communicate(timeout=timeout)
+    return out
+
+
+class Client:
+    """The test's side of the graph: publishers, subscriptions and service clients.
+
+    `diagnostics` holds the key/value pairs of the newest /diagnostics status of the node.
+    """
+
+    def __init__(self) -> None:
+        self.node = rclpy.create_node('particle_sim_test')
+        self.events: list[dict] = []
+        self.cloud: PointCloud2 | None = None
+        self.clock: list[tuple[float, float]] = []
+        self.diagnostics: dict[str, str] = {}
+        self.diagnostics_level = b'\x00'
+        self.diagnostics_message = ''
+        n = self.node
+        n.create_subscription(String, '/particle_sim/events', self.on_event,
+                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        n.create_subscription(PointCloud2, '/particle_sim/particles', self.on_cloud, 5)
+        n.create_subscription(Clock, '/clock', self.on_clock, 10)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics, 10)
+        self.inject = n.create_publisher(String, '/particle_sim/inject', RELIABLE)
+        self.inject_cloud = n.create_publisher(PointCloud2, '/particle_sim/inject_cloud', RELIABLE)
+        self.clicked = n.create_publisher(PointStamped, '/clicked_point', RELIABLE)
+        self.reset = n.create_client(Trigger, '/particle_sim/reset')
+        self.clear = n.create_client(Trigger, '/particle_sim/clear')
+        self.pause = n.create_client(SetBool, '/particle_sim/pause')
+        self.set_parameters = n.create_client(SetParameters, '/particle_sim/set_parameters')
+
+    def on_event(self, msg: String) -> None:
+        self.events.append(json.loads(msg.data))
+
+    def on_cloud(self, msg: PointCloud2) -> None:
+        self.cloud = msg
+
+    def on_clock(self, msg: Clock) -> None:
+        self.clock.append((time.monotonic(), msg.clock.sec + 1e-9 * msg.clock.nanosec))
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == 'particle_sim: simulation':
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+                self.diagnostics_level = status.level
+                self.diagnostics_message = status.message
+
+    def spin_until(self, predicate, timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+            if predicate():
+                return True
+        return False
+
+    def spin_for(self, seconds: float) -> None:
+        self.spin_until(lambda: False, seconds)
+
+    def call(self, client, request, timeout: float = 10.0):
+        assert client.wait_for_service(timeout_sec=timeout)
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout)
+        return future.result()
+
+    def labelled(self, label: str, types=None) -> list[dict]:
+        return [e for e in self.events
+                if e.get('label') == label and (types is None or e['type'] in types)]
+
+    def of_type(self, kind: str) -> list[dict]:
+        return [e for e in self.events if e['type'] == kind]
+
+    def send(self, text: str) -> None:
+        self.inject.publish(String(data=text))
+
+    def set_paused(self, paused: bool) -> None:
+        """Pause to see injected particles before they move (a tick applies requests, then
+        advances), or run."""
+        assert self.call(self.pause, SetBool.Request(data=paused)).success
+
+    def sim_time(self) -> float:
+        return self.clock[-1][1] if self.clock else -1.0
+
+    def set_param(self, name: str, value):
+        msg = Parameter(name, value=value).to_parameter_msg()
+        req = SetParameters.Request(parameters=[ParameterMsg(name=msg.name, value=msg.value)])
+        return self.call(self.set_parameters, req).results[0]
+
+    def wait_for_node(self, timeout: float = 30.0) -> bool:
+        """Until the node publishes clouds and listens on `~/inject`."""
+        return self.spin_until(
+            lambda: self.cloud is not None and self.inject.get_subscription_count() > 0, timeout)
+
+
+def make_cloud(points: dict[str, np.ndarray], frame: str = 'chamber') -> PointCloud2:
+    """A dense little-endian float32 PointCloud2 of the given fields (height 1)."""
+    names = list(points)
+    dtype = np.dtype({'names': names, 'formats': ['<f4'] * len(names),
+                      'offsets': [4 * i for i in range(len(names))], 'itemsize': 4 * len(names)})
+    k = len(points[names[0]])
+    arr = np.zeros(k, dtype)
+    for name in names:
+        arr[name] = points[name]
+    msg = PointCloud2(height=1, width=k, point_step=dtype.itemsize, row_step=dtype.itemsize * k,
+                      is_dense=True, is_bigendian=False)
+    msg.header.frame_id = frame
+    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                  for i, n in enumerate(names)]
+    msg.data = arr.tobytes()
+    return msg
