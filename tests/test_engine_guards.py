@@ -1,0 +1,173 @@
+"""Numerical guards of the engine: particles on the axis and at the wall, steps far too large for
+a particle, and non-finite states, which remove that one particle with an `invalid` event and
+leave the rest of the set untouched (bit for bit)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from particle_sim.engine.events import EVENT_TYPES
+from particle_sim.engine.simulation import Simulation
+from particle_sim.engine.stepper import INVALID
+from particle_sim.physics.parameters import scenario
+from particle_sim.physics.params_file import read_params_file
+
+CHAMBERS = ('bv_reference.yaml', 'srm_reference.yaml')
+DIAMETERS = np.geomspace(1e-6, 500e-6, 8)  # m
+
+
+def make_sim(params_file: str, **overrides) -> Simulation:
+    params = read_params_file(REPO / 'msg_configs' / params_file)
+    params.update(overrides)
+    return Simulation(scenario(params), seed=1)
+
+
+def check_sound(sim: Simulation, batch) -> None:
+    """No invalid event, finite states, live particles inside, events on their boundary."""
+    sc = sim.scenario
+    a, length = sc.radius, sc.length
+    assert batch.count(INVALID) == 0
+    assert np.all(np.isfinite(batch.state))
+    ps = sim.particles
+    live = ps.state[:, :ps.n]
+    assert np.all(np.isfinite(live))
+    assert np.all(np.hypot(live[0], live[1]) < sc['wall_radius_ratio'] * a)
+    assert np.all((live[2] > 0.0) & (live[2] < length))
+    for event in batch.to_dicts():
+        expected = {'wall_impact': ('r_over_a', sc['wall_radius_ratio']),
+                    'headwall': ('z_over_a', 0.0),
+                    'exit': ('z_over_a', sc.length_ratio)}[event['type']]
+        assert event[expected[0]] == pytest.approx(expected[1], abs=1e-6)
+
+
+@pytest.mark.parametrize('params_file', CHAMBERS)
+def test_particles_on_the_axis_stay_on_it(params_file):
+    """r = 0 exactly: the profiles are regular in s = r^2 (no 1/r), and by symmetry the gas
+    and every force have no radial or azimuthal part there."""
+    sim = make_sim(params_file)
+    k = len(DIAMETERS)
+    z = np.linspace(0.2, 0.8, k) * sim.scenario.length
+    sim.add_particles(np.column_stack([np.zeros(k), np.zeros(k), z]), None, DIAMETERS, 1000.0)
+    for _ in range(20):
+        batch = sim.advance(1e-3)
+        check_sound(sim, batch)
+        ps = sim.particles
+        assert np.all(ps.state[[0, 1, 3, 4], :ps.n] == 0.0)
+
+
+@pytest.mark.parametrize('params_file', CHAMBERS)
+def test_particles_a_hair_inside_the_wall(params_file):
+    """r = 0.999999 a at rest and with the gas velocity: a wall impact at r = a or a particle
+    still inside, never a non-finite state."""
+    sim = make_sim(params_file)
+    k = len(DIAMETERS)
+    a = sim.scenario.radius
+    theta = np.linspace(0.0, 2.0 * np.pi, k, endpoint=False)
+    r = 0.999999 * a
+    positions = np.column_stack([r * np.cos(theta), r * np.sin(theta),
+                                 np.full(k, 0.5 * sim.scenario.length)])
+    sim.add_particles(positions, None, DIAMETERS, 1000.0, label='fluid')
+    sim.add_particles(positions, np.zeros((k, 3)), DIAMETERS, 1000.0, label='rest')
+    seen = 0
+    for _ in range(20):
+        batch = sim.advance(1e-3)
+        check_sound(sim, batch)
+        seen += len(batch)
+    assert seen + sim.particles.n == 2 * k
+
+
+# Engine bug (reported, engine not edited here): with the flow-time bound off, one step of
+# 10 ms or more carries a particle far outside the chamber (u_theta ~ 100 m/s, a = 0.1 m); the
+# stepper's stage evaluations out there are non-finite and `_advance_one` checks finiteness
+# before it looks for a boundary crossing, so the particle is marked INVALID instead of the
+# crossing being located (or the step shortened and retried).
+UNBOUNDED_STEP_BUG = pytest.mark.xfail(
+    strict=True, reason='engine: a non-finite trial step far outside the chamber is INVALID, '
+    'not a wall crossing / shorter step (stepper._advance_one)')
+
+
+@pytest.mark.parametrize('step_fraction', [0.05, pytest.param(0.0, marks=UNBOUNDED_STEP_BUG)])
+@pytest.mark.parametrize('params_file', CHAMBERS)
+def test_a_step_far_too_large_is_still_stable(params_file, step_fraction):
+    """max_step = 1 s (the largest the parameter allows) for 1..500 um: tau_p spans ~1e-7 to
+    0.1 s, so lambda h reaches 1e7 for the smallest; ETDRK4 integrates the drag exactly and the
+    flow-time bound (step_fraction, default 0.05) keeps the step inside the flow's scale, so
+    nothing blows up. With the bound off (0.0) each advance is one step: see the bug above."""
+    sim = make_sim(params_file, max_step=1.0, step_fraction=step_fraction)
+    rng = np.random.default_rng(3)
+    k = 40
+    sc = sim.scenario
+    r = sc.radius * np.sqrt(rng.uniform(0.0, 0.98, k))
+    theta = rng.uniform(0.0, 2.0 * np.pi, k)
+    positions = np.column_stack([r * np.cos(theta), r * np.sin(theta),
+                                 rng.uniform(0.05, 0.95, k) * sc.length])
+    diameters = np.geomspace(1e-6, 500e-6, k)
+    sim.add_particles(positions, None, diameters, 1000.0)
+    seen = 0
+    for dt in (1e-4, 1e-3, 1e-2, 1e-1, 1.0):
+        batch = sim.advance(dt)
+        check_sound(sim, batch)
+        seen += len(batch)
+    assert seen + sim.particles.n == k
+
+
+# Engine gap (reported): add_particles does not check diameters and densities, and the stepper
+# only checks the state. A diameter of -inf gives tau_p = inf, so no drag: the particle keeps a
+# finite state and flies on as if it were valid (a negative diameter is not refused either).
+# The node never gets there (it refuses such values in its inputs).
+UNCHECKED_DIAMETER = pytest.mark.xfail(
+    strict=True, reason='engine: diameter -inf is not INVALID (drag-free, finite state)')
+CASES = [(where, bad) for where in ('position', 'velocity', 'state array', 'diameter', 'density')
+         for bad in (np.nan, np.inf, -np.inf)]
+CASES = [pytest.param(*case, marks=UNCHECKED_DIAMETER) if case == ('diameter', -np.inf)
+         else case for case in CASES]
+
+
+def _five(sim: Simulation):
+    sc = sim.scenario
+    x = np.linspace(-0.5, 0.5, 5) * sc.radius
+    positions = np.column_stack([x, 0.1 * x, np.full(5, 0.3 * sc.length)])
+    return positions, None, np.geomspace(1e-6, 100e-6, 5), np.full(5, 1000.0)
+
+
+@pytest.mark.parametrize(('where', 'bad'), CASES)
+@pytest.mark.parametrize('params_file', CHAMBERS)
+def test_a_non_finite_particle_alone_becomes_invalid(params_file, where, bad):
+    """A non-finite value in one particle (given to add_particles or written into the state
+    array): that particle leaves with one `invalid` event, the other four move exactly as in a
+    set without it."""
+    sim, reference = make_sim(params_file), make_sim(params_file)
+    positions, _, diameters, densities = _five(sim)
+    velocities = sim.gas_velocity(positions)
+    reference.add_particles(np.delete(positions, 2, 0), np.delete(velocities, 2, 0),
+                            np.delete(diameters, 2), np.delete(densities, 2))
+    positions, velocities = positions.copy(), velocities.copy()
+    diameters, densities = diameters.copy(), densities.copy()
+    if where == 'position':
+        positions[2, 0] = bad
+    elif where == 'velocity':
+        velocities[2, 2] = bad
+    elif where == 'diameter':
+        diameters[2] = bad
+    elif where == 'density':
+        densities[2] = bad
+    ids = sim.add_particles(positions, velocities, diameters, densities, label='mixed')
+    if where == 'state array':
+        sim.particles.state[4, 2] = bad
+    batch = sim.advance(1e-4)
+    ref_batch = reference.advance(1e-4)
+    assert batch.count(INVALID) == 1
+    invalid = [e for e in batch.to_dicts() if e['type'] == EVENT_TYPES[INVALID]]
+    assert [e['id'] for e in invalid] == [int(ids[2])] and invalid[0]['label'] == 'mixed'
+    others = [e for e in batch.to_dicts() if e['type'] != EVENT_TYPES[INVALID]]
+    ref_ids = {j: int(i) for j, i in enumerate(np.delete(ids, 2))}  # reference id -> id
+    assert [(e['type'], e['id'], e['t'], e['x']) for e in others] == [
+        (e['type'], ref_ids[e['id']], e['t'], e['x']) for e in ref_batch.to_dicts()]
+    ps, ref = sim.particles, reference.particles
+    assert ps.n == ref.n
+    assert np.array_equal(ps.state[:, :ps.n], ref.state[:, :ref.n])
+    assert [int(i) for i in ps.ids[:ps.n]] == [ref_ids[int(i)] for i in ref.ids[:ref.n]]
+    for _ in range(5):
+        check_sound(sim, sim.advance(1e-4))
