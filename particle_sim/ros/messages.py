@@ -46,6 +46,7 @@ ADD, DELETEALL = 0, 3
 SPHERE_SCALE = 0.02  # sphere diameter / chamber radius
 MAX_TRAILS = 200
 _IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+MAX_FIELD_NAME = 32  # characters of a PointField name (it is quoted in rejections)
 
 
 class CloudError(ValueError):
@@ -84,28 +85,39 @@ def particle_cloud(state: np.ndarray, diameter: np.ndarray, ids: np.ndarray,
     return w.bytes()
 
 
+def _field_label(name: str, index: int) -> str:
+    """The field's name, or `fields[i]` for a name not fit to quote (empty, long, unprintable)."""
+    if 0 < len(name) <= MAX_FIELD_NAME and name.isprintable():
+        return name
+    return f'fields[{index}]'
+
+
 def cloud_to_arrays(msg) -> dict[str, np.ndarray]:
     """Point fields of a sensor_msgs/PointCloud2 as 1-D arrays (float64 for floating fields).
 
     Validates the layout (field types and counts, offsets inside point_step, row_step and the data
-    length, little-endian) and raises CloudError naming the offending field.
+    length, little-endian, names of 1 to `MAX_FIELD_NAME` printable characters) and raises
+    CloudError naming the offending field.
     """
     if msg.is_bigendian:
         raise CloudError('is_bigendian', 'big-endian clouds are not supported')
     if msg.point_step <= 0:
         raise CloudError('point_step', 'must be positive')
     names, formats, offsets = [], [], []
-    for f in msg.fields:
+    for i, f in enumerate(msg.fields):
+        label = _field_label(f.name, i)
+        if label != f.name:
+            raise CloudError(label, f'name must be 1 to {MAX_FIELD_NAME} printable characters')
         if f.datatype not in _NUMPY_TYPES:
-            raise CloudError(f.name, f'unknown datatype {f.datatype}')
+            raise CloudError(label, f'unknown datatype {f.datatype}')
         if f.count != 1:
-            raise CloudError(f.name, f'count {f.count} is not supported (only 1)')
+            raise CloudError(label, f'count {f.count} is not supported (only 1)')
         size = np.dtype(_NUMPY_TYPES[f.datatype]).itemsize
         if f.offset + size > msg.point_step:
-            raise CloudError(f.name, f'offset {f.offset} + {size} bytes exceeds point_step '
+            raise CloudError(label, f'offset {f.offset} + {size} bytes exceeds point_step '
                              f'{msg.point_step}')
         if f.name in names:
-            raise CloudError(f.name, 'duplicate field')
+            raise CloudError(label, 'duplicate field')
         names.append(f.name)
         formats.append(_NUMPY_TYPES[f.datatype])
         offsets.append(f.offset)
