@@ -78,23 +78,15 @@ def test_particles_a_hair_inside_the_wall(params_file):
     assert seen + sim.particles.n == 2 * k
 
 
-# Engine bug (reported, engine not edited here): with the flow-time bound off, one step of
-# 10 ms or more carries a particle far outside the chamber (u_theta ~ 100 m/s, a = 0.1 m); the
-# stepper's stage evaluations out there are non-finite and `_advance_one` checks finiteness
-# before it looks for a boundary crossing, so the particle is marked INVALID instead of the
-# crossing being located (or the step shortened and retried).
-UNBOUNDED_STEP_BUG = pytest.mark.xfail(
-    strict=True, reason='engine: a non-finite trial step far outside the chamber is INVALID, '
-    'not a wall crossing / shorter step (stepper._advance_one)')
-
-
-@pytest.mark.parametrize('step_fraction', [0.05, pytest.param(0.0, marks=UNBOUNDED_STEP_BUG)])
+@pytest.mark.parametrize('step_fraction', [0.05, 0.0])
 @pytest.mark.parametrize('params_file', CHAMBERS)
 def test_a_step_far_too_large_is_still_stable(params_file, step_fraction):
     """max_step = 1 s (the largest the parameter allows) for 1..500 um: tau_p spans ~1e-7 to
     0.1 s, so lambda h reaches 1e7 for the smallest; ETDRK4 integrates the drag exactly and the
     flow-time bound (step_fraction, default 0.05) keeps the step inside the flow's scale, so
-    nothing blows up. With the bound off (0.0) each advance is one step: see the bug above."""
+    nothing blows up. With the bound off (0.0) each advance is one step, which can carry a
+    particle far out of the chamber: the stepper halves it until it is finite and its crossing
+    is located on the boundary."""
     sim = make_sim(params_file, max_step=1.0, step_fraction=step_fraction)
     rng = np.random.default_rng(3)
     k = 40
@@ -113,16 +105,8 @@ def test_a_step_far_too_large_is_still_stable(params_file, step_fraction):
     assert seen + sim.particles.n == k
 
 
-# Engine gap (reported): add_particles does not check diameters and densities, and the stepper
-# only checks the state. A diameter of -inf gives tau_p = inf, so no drag: the particle keeps a
-# finite state and flies on as if it were valid (a negative diameter is not refused either).
-# The node never gets there (it refuses such values in its inputs).
-UNCHECKED_DIAMETER = pytest.mark.xfail(
-    strict=True, reason='engine: diameter -inf is not INVALID (drag-free, finite state)')
 CASES = [(where, bad) for where in ('position', 'velocity', 'state array', 'diameter', 'density')
          for bad in (np.nan, np.inf, -np.inf)]
-CASES = [pytest.param(*case, marks=UNCHECKED_DIAMETER) if case == ('diameter', -np.inf)
-         else case for case in CASES]
 
 
 def _five(sim: Simulation):

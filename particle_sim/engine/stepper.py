@@ -56,6 +56,7 @@ _INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np
 RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES, WALL_RADIUS = \
     range(8)
 N_GEOMETRY = 8
+MAX_HALVINGS = 40  # a step is halved at most this often before the particle is INVALID
 
 
 @njit(cache=True)
@@ -284,48 +285,77 @@ def _step_length(g, smp, remaining):
 @njit(cache=True)
 def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt,
                  status, event_t, event_state):
-    coef = particle_coefficients(diameter, density, c)
-    r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
-    length = g[LENGTH]
     s = np.empty(6)
     for k in range(6):
         s[k] = state[k, i]
+    sound = 0.0 < diameter < math.inf and 0.0 < density < math.inf
+    for k in range(6):
+        sound = sound and math.isfinite(s[k])
+    if not sound:  # a state or property the physics cannot take: removed before any step
+        _finish(i, INVALID, 0.0, s, status, event_t, event_state)
+        return
+    coef = particle_coefficients(diameter, density, c)
+    r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
+    length = g[LENGTH]
     t = 0.0
     while dt - t > 1e-14 * dt:
         smp0 = _sample(kind, prm, tab, g, s[0], s[1], s[2])
         h = _step_length(g, smp0, dt - t)
         lam = drag_rate(coef, c, smp0[0] - s[3], smp0[1] - s[4], smp0[2] - s[5])
-        e = _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s)
-        finite = True
-        for k in range(6):
-            if not math.isfinite(e[k]):
-                finite = False
-        if not finite:
-            status[i] = INVALID
-            event_t[i] = t
-            for k in range(6):
-                event_state[k, i] = s[k]
-            return
-        which = _crossed(e[0], e[1], e[2], r_wall, length)
-        if which != ALIVE:
-            # the earliest of the boundaries crossed during this step
+        # A step too large for this particle can send its stages far out of the chamber, where
+        # the flow is not defined: halve it until the result is finite and any crossing it
+        # makes is located on the boundary.
+        halvings = 0
+        while True:
+            e = _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s)
+            ok = _finite(e)
+            which = ALIVE
             best = h
-            for b in (WALL, HEADWALL, EXIT):
-                if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
-                    hb = _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s, b, r_wall, length)
-                    if hb <= best:
-                        best, which = hb, b
-            e = _step_from(kind, prm, tab, g, coef, c, lam, best, smp0, s)
-            status[i] = which
-            event_t[i] = t + best
-            for k in range(6):
-                event_state[k, i] = e[k]
+            if ok:
+                which = _crossed(e[0], e[1], e[2], r_wall, length)
+            if ok and which != ALIVE:
+                for b in (WALL, HEADWALL, EXIT):  # the earliest boundary crossed in the step
+                    if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
+                        hb = _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s, b, r_wall,
+                                     length)
+                        if hb <= best:
+                            best, which = hb, b
+                e = _step_from(kind, prm, tab, g, coef, c, lam, best, smp0, s)
+                scale = r_wall * r_wall if which == WALL else length
+                ok = _finite(e) and abs(_boundary(which, e[0], e[1], e[2], r_wall,
+                                                  length)) <= 1e-9 * scale
+            if ok or halvings == MAX_HALVINGS:
+                break
+            h *= 0.5
+            halvings += 1
+        if not ok:
+            _finish(i, INVALID, t, s, status, event_t, event_state)
+            return
+        if which != ALIVE:
+            _finish(i, which, t + best, e, status, event_t, event_state)
             return
         for k in range(6):
             s[k] = e[k]
         t += h
     for k in range(6):
         state[k, i] = s[k]
+
+
+@njit(cache=True)
+def _finite(e):
+    for k in range(6):
+        if not math.isfinite(e[k]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _finish(i, which, t, e, status, event_t, event_state):
+    """Record particle i's event: status code, time offset t (s), state e."""
+    status[i] = which
+    event_t[i] = t
+    for k in range(6):
+        event_state[k, i] = e[k]
 
 
 @njit(parallel=True, cache=True)
