@@ -7,7 +7,9 @@
 # nu = U a / Re = 6.28e-3 m^2/s, rho_f = mu / nu = 4.77e-3 kg/m^3 with mu = 3.0e-5 Pa s.
 # The alternative reading takes the SRM gas (Table 3-1: nu = eps a U_w = 1.0e-4 m^2/s,
 # rho_f = 0.3 kg/m^3): set gas.density: 0.3 (about 60x denser; the flow field is the same, the
-# particle density rho_p = density_ratio * rho_f and so the response times change).
+# particle density rho_p = density_ratio * rho_f and so the response times change). The studies
+# find that the SRM-gas reading is the one that reproduces the thesis (REPRODUCTION.md):
+# msg_configs/bv_thesis.yaml is that case, with the thesis's drag-only model.
 particle_sim:
   ros__parameters:
     chamber: bv

@@ -93,3 +93,18 @@ def test_recorded_clouds_hold_the_live_particles(tmp_path, request_file):
               if m.topic == '/particle_sim/particles']
     assert widths[0] == 40 and widths[-1] == 0
     assert widths == sorted(widths, reverse=True)
+
+
+def test_thesis_scenario_reproduces_fig_5_4_from_r_0_1(tmp_path):
+    """msg_configs/bv_thesis.yaml (SRM gas, drag only, wall at r/a = 0.99): from r/a = 0.1 the
+    1 and 25 um particles stay in the inner vortex and exit, the 50 um one hits the wall next to
+    the headwall (thesis Figs. 5-4, 5-5)."""
+    out = particle_sim('run', '--params', REPO / 'msg_configs' / 'bv_thesis.yaml', '--request',
+                       REPO / 'msg_configs' / 'demo_requests' / 'fig5-4_r0.1.yaml',
+                       '--until-done', '--events', 'ev.jsonl', cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    fate = {round(e['diameter'] * 1e6): e for e in map(
+        json.loads, (tmp_path / 'ev.jsonl').read_text().splitlines())}
+    assert fate[1]['type'] == 'exit' and fate[25]['type'] == 'exit'
+    assert fate[1]['r_over_a'] < 0.1 < fate[25]['r_over_a'] < 1 / 2**0.5
+    assert fate[50]['type'] == 'wall_impact' and fate[50]['z_over_a'] < 0.01
