@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -159,3 +160,105 @@ def make_cloud(points: dict[str, np.ndarray], frame: str = 'chamber') -> PointCl
                   for i, n in enumerate(names)]
     msg.data = arr.tobytes()
     return msg
+
+
+# -- a flood of requests from another process -----------------------------------------------------
+
+def flood_messages(corpus: list[list[str]]) -> list[tuple[str, object]]:
+    """(topic key, message) for each corpus entry [topic key, item]: `inject` with the request
+    text, `inject_cloud` and `clicked_point` with a named case (see `_CLOUDS`, `_POINTS`)."""
+    out = []
+    for topic, item in corpus:
+        if topic == 'inject':
+            out.append((topic, String(data=item)))
+        elif topic == 'inject_cloud':
+            out.append((topic, _CLOUDS[item]()))
+        else:
+            frame, x, y, z = _POINTS[item]
+            point = PointStamped()
+            point.header.frame_id = frame
+            point.point.x, point.point.y, point.point.z = x, y, z
+            out.append((topic, point))
+    return out
+
+
+def _points(k: int = 5, **changes) -> dict[str, np.ndarray]:
+    p = {'x': np.linspace(-0.03, 0.03, k), 'y': np.zeros(k), 'z': np.full(k, 0.2)}
+    p.update(changes)
+    return p
+
+
+def _short_cloud() -> PointCloud2:
+    msg = make_cloud(_points())
+    msg.data = msg.data[:-4]
+    return msg
+
+
+def _bad_step_cloud() -> PointCloud2:
+    msg = make_cloud(_points())
+    msg.point_step = 8  # the z field (offset 8) no longer fits
+    return msg
+
+
+def _bad_row_step_cloud() -> PointCloud2:
+    msg = make_cloud(_points())
+    msg.row_step = 4
+    return msg
+
+
+_CLOUDS = {
+    'valid': lambda: make_cloud(_points(diameter=np.full(5, 5e-6))),
+    'short data': _short_cloud,
+    'point_step': _bad_step_cloud,
+    'row_step': _bad_row_step_cloud,
+    'no z': lambda: make_cloud({'x': np.zeros(3), 'y': np.zeros(3)}),
+    'outside': lambda: make_cloud(_points(x=np.full(5, 0.2))),
+    'nan': lambda: make_cloud(_points(z=np.array([0.2, np.nan, 0.2, 0.2, 0.2]))),
+    'negative diameter': lambda: make_cloud(_points(diameter=np.full(5, -1e-6))),
+    'map frame': lambda: make_cloud(_points(), frame='map'),
+}
+_POINTS = {
+    'valid': ('chamber', 0.02, 0.0, 0.2),
+    'map frame': ('map', 0.02, 0.0, 0.2),
+    'outside': ('chamber', 0.5, 0.0, 0.2),
+    'nan': ('chamber', float('nan'), 0.0, 0.2),
+}
+FLOOD_TOPICS = {'inject': (String, '/particle_sim/inject'),
+                'inject_cloud': (PointCloud2, '/particle_sim/inject_cloud'),
+                'clicked_point': (PointStamped, '/clicked_point')}
+
+
+def flood_main(corpus_file: str, rate: float, seconds: float) -> None:
+    """Publish the corpus (a JSON list of [topic key, item]) round-robin at `rate` messages per
+    second for `seconds`, then print a JSON summary: sent per corpus index, total, achieved
+    rate. Run in its own process (`python -c`), so the test's process keeps up with the
+    events."""
+    corpus = json.loads(Path(corpus_file).read_text())
+    rclpy.init()
+    node = rclpy.create_node('particle_sim_flood')
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {key: node.create_publisher(t, name, qos) for key, (t, name) in FLOOD_TOPICS.items()}
+    deadline = time.monotonic() + 20.0
+    while (min(p.get_subscription_count() for p in pubs.values()) == 0
+           and time.monotonic() < deadline):
+        time.sleep(0.05)
+    messages = flood_messages(corpus)
+    sent = [0] * len(messages)
+    start = time.monotonic()
+    i = 0
+    while (now := time.monotonic()) < start + seconds:
+        ahead = start + i / rate - now
+        if ahead > 0:
+            time.sleep(ahead)
+        j = i % len(messages)
+        topic, msg = messages[j]
+        pubs[topic].publish(msg)
+        sent[j] += 1
+        i += 1
+    elapsed = time.monotonic() - start
+    for pub in pubs.values():  # reliable delivery finishes before the publishers go
+        pub.wait_for_all_acked(Duration(seconds=15))
+    print(json.dumps({'sent': sent, 'total': i, 'seconds': elapsed, 'rate': i / elapsed}),
+          flush=True)
+    node.destroy_node()
+    rclpy.shutdown()

@@ -14,7 +14,9 @@ QoS (all reliable, volatile unless said):
 - `~/markers` depth 2 for particles/trails/impacts, plus a second, transient-local depth-1
   publisher on the same topic for the chamber outline (latched: a late RViz still gets it).
 - `~/events` depth 1000: a boundary crossing of many particles arrives as a burst.
-- `/diagnostics` depth 10, `/clock` depth 1, inputs depth 100 (`~/inject_cloud` 10).
+- `/diagnostics` depth 10, `/clock` depth 1; inputs depth 1000 (`~/inject_cloud` 100): about a
+  second of a 1000/s flood waits in the reader while a tick runs, instead of being overwritten
+  unseen (a request the node never takes is one it cannot count).
 
 Hostile input and overload (SPEC §4): every input is validated in its callback; a refusal is a
 `rejected` event naming the field and the reason, a warning in the log and a count in
@@ -73,6 +75,9 @@ from .parameters import check_changes, declare_parameters
 MAX_QUEUED_REQUESTS = 1000
 REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
 MAX_REJECTION_KEYS = 64  # distinct (source, field) counters; field names come from the input
+# Log lines per source and second before the rest are summarised. rclpy's logger inspects the
+# caller's frame on every call (~0.3 ms, even when throttled), so a flood must not reach it.
+LOG_BURST = 10
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 DIAGNOSTICS_PERIOD = 1.0  # s
@@ -87,8 +92,8 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 EVENT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-INPUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-CLOUD_INPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+INPUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+CLOUD_INPUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _ns(t: float) -> int:
@@ -116,6 +121,7 @@ class ParticleSimNode(Node):
         self._rejections: Counter[str] = Counter()
         self._dropped_reported = 0
         self._recording_error = ''
+        self._log_window: dict[str, list[float | int]] = {}  # source -> [start, lines, held]
         self._queue: deque[tuple[str, str, Any]] = deque()
         self._impacts = np.zeros((0, 3))
         self._impact_diameters = np.zeros(0)
@@ -253,10 +259,26 @@ class ParticleSimNode(Node):
         if key not in self._rejections and len(self._rejections) >= MAX_REJECTION_KEYS:
             key = f'rejected.{source}.other'
         self._rejections[key] += 1
-        self.get_logger().warning(f'{source}: rejected ({field or "request"}: {reason})',
-                                  throttle_duration_sec=1.0)
+        self._warn(source, f'{source}: rejected ({field or "request"}: {reason})')
         self._event({'type': 'rejected', 'source': source, 'field': field, 'reason': reason,
                      'label': label, 't': self.sim.t})
+
+    def _warn(self, source: str, text: str) -> None:
+        """A warning, at most LOG_BURST lines per source and second; the lines held back are
+        counted in one line when the next second starts (the events and /diagnostics have
+        them all)."""
+        now = time.monotonic()
+        window = self._log_window.setdefault(source, [now, 0, 0])
+        if now - window[0] >= 1.0:
+            if window[2]:
+                self.get_logger().warning(f'{source}: {window[2]} more warnings in '
+                                          f'{now - window[0]:.1f} s not logged (flood)')
+            window[:] = [now, 0, 0]
+        if window[1] < LOG_BURST:
+            window[1] += 1
+            self.get_logger().warning(text)
+        else:
+            window[2] += 1
 
     def _publish_chamber(self) -> None:
         sc = self.sim.scenario
@@ -409,9 +431,8 @@ class ParticleSimNode(Node):
         if len(self._queue) < MAX_QUEUED_REQUESTS:
             return True
         self.counts['dropped'] += 1
-        self.get_logger().warning(f'{source}: request dropped, {MAX_QUEUED_REQUESTS} queued '
-                                  f'({self.counts["dropped"]} dropped in all)',
-                                  throttle_duration_sec=1.0)
+        self._warn(source, f'{source}: request dropped, {MAX_QUEUED_REQUESTS} queued '
+                   f'({self.counts["dropped"]} dropped in all)')
         return False
 
     # -- inputs ---------------------------------------------------------------------------------
