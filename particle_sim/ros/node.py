@@ -546,7 +546,8 @@ def main(args: list[str] | None = None) -> None:
     """`ros2 run particle_sim particle_sim_node`: spin until Ctrl-C or SIGTERM, then close.
 
     rclpy's default signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends
-    `spin` with ExternalShutdownException; the recorders are closed either way.
+    `spin` with ExternalShutdownException, or with an error from the callback that was running
+    (its publish fails on the shut-down context); the recorders are closed either way.
     """
     rclpy.init(args=args)
     node = None
@@ -561,6 +562,11 @@ def main(args: list[str] | None = None) -> None:
     except RecordingError as exc:
         rclpy.logging.get_logger('particle_sim').fatal(f'cannot record: {exc}')
         raise SystemExit(2) from None
+    except Exception:
+        # A signal shuts the context down under a running callback, whose next publish then
+        # raises (RCLError: context is invalid): that is the ordinary end, not a failure.
+        if node is None or rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.close_recorders()
