@@ -3,23 +3,15 @@ driven over topics, services and parameters from this test's rclpy node."""
 
 from __future__ import annotations
 
-import json
 import math
 import subprocess
-import time
 
 import numpy as np
 import pytest
 import rclpy
 from conftest import REPO, install_env
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import String
+from ros_client import Client, make_cloud, start_node, stop_node
 from std_srvs.srv import SetBool, Trigger
 
 from particle_sim.engine.simulation import Simulation
@@ -35,90 +27,14 @@ pytestmark = [pytest.mark.ros,
 RTF = 0.05
 A, L = 0.1, 0.5  # BV reference chamber radius and length, m
 TERMINAL = {'wall_impact', 'headwall', 'exit'}
-RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-
-
-class Client:
-    """The test's side of the graph: publishers, subscriptions and service clients."""
-
-    def __init__(self) -> None:
-        self.node = rclpy.create_node('particle_sim_test')
-        self.events: list[dict] = []
-        self.cloud: PointCloud2 | None = None
-        self.clock: list[tuple[float, float]] = []
-        n = self.node
-        n.create_subscription(String, '/particle_sim/events', self.on_event,
-                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-        n.create_subscription(PointCloud2, '/particle_sim/particles', self.on_cloud, 5)
-        n.create_subscription(Clock, '/clock', self.on_clock, 10)
-        self.inject = n.create_publisher(String, '/particle_sim/inject', RELIABLE)
-        self.inject_cloud = n.create_publisher(PointCloud2, '/particle_sim/inject_cloud', RELIABLE)
-        self.clicked = n.create_publisher(PointStamped, '/clicked_point', RELIABLE)
-        self.reset = n.create_client(Trigger, '/particle_sim/reset')
-        self.clear = n.create_client(Trigger, '/particle_sim/clear')
-        self.pause = n.create_client(SetBool, '/particle_sim/pause')
-        self.set_parameters = n.create_client(SetParameters, '/particle_sim/set_parameters')
-
-    def on_event(self, msg: String) -> None:
-        self.events.append(json.loads(msg.data))
-
-    def on_cloud(self, msg: PointCloud2) -> None:
-        self.cloud = msg
-
-    def on_clock(self, msg: Clock) -> None:
-        self.clock.append((time.monotonic(), msg.clock.sec + 1e-9 * msg.clock.nanosec))
-
-    def spin_until(self, predicate, timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            rclpy.spin_once(self.node, timeout_sec=0.02)
-            if predicate():
-                return True
-        return False
-
-    def spin_for(self, seconds: float) -> None:
-        self.spin_until(lambda: False, seconds)
-
-    def call(self, client, request, timeout: float = 10.0):
-        assert client.wait_for_service(timeout_sec=timeout)
-        future = client.call_async(request)
-        assert self.spin_until(future.done, timeout)
-        return future.result()
-
-    def labelled(self, label: str, types=None) -> list[dict]:
-        return [e for e in self.events
-                if e.get('label') == label and (types is None or e['type'] in types)]
-
-    def send(self, text: str) -> None:
-        self.inject.publish(String(data=text))
-
-    def set_paused(self, paused: bool) -> None:
-        """Pause to see injected particles before they move (a tick applies requests, then
-        advances), or run."""
-        assert self.call(self.pause, SetBool.Request(data=paused)).success
-
-    def sim_time(self) -> float:
-        return self.clock[-1][1] if self.clock else -1.0
-
-    def set_param(self, name: str, value):
-        msg = Parameter(name, value=value).to_parameter_msg()
-        req = SetParameters.Request(parameters=[ParameterMsg(name=msg.name, value=msg.value)])
-        return self.call(self.set_parameters, req).results[0]
 
 
 @pytest.fixture(scope='module')
 def node_process(colcon_install, ros_env):
-    exe = colcon_install / 'particle_sim' / 'lib' / 'particle_sim' / 'particle_sim_node'
-    params = colcon_install / 'particle_sim' / 'share' / 'particle_sim' / 'msg_configs' / \
-        'bv_reference.yaml'
-    proc = subprocess.Popen(
-        [str(exe), '--ros-args', '--params-file', str(params), '-p', f'real_time_factor:={RTF}',
-         '-p', 'forces.gravity:=false'],
-        env=install_env(colcon_install, ros_env), stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True)
+    proc = start_node(colcon_install, ros_env, f'real_time_factor:={RTF}',
+                      'forces.gravity:=false')
     yield proc
-    proc.send_signal(2)
-    out, _ = proc.communicate(timeout=20)
+    out = stop_node(proc)
     assert proc.returncode == 0, out
     assert 'Traceback' not in out, out
 
@@ -127,8 +43,7 @@ def node_process(colcon_install, ros_env):
 def client(node_process):
     rclpy.init()
     c = Client()
-    assert c.spin_until(lambda: c.cloud is not None and c.inject.get_subscription_count() > 0,
-                        30.0), 'the node did not come up'
+    assert c.wait_for_node(), 'the node did not come up'
     yield c
     c.node.destroy_node()
     rclpy.shutdown()
@@ -142,23 +57,6 @@ def fresh(client):
     client.events.clear()
     client.cloud = None
     return client
-
-
-def _cloud(points: dict[str, np.ndarray], frame: str = 'chamber') -> PointCloud2:
-    names = list(points)
-    dtype = np.dtype({'names': names, 'formats': ['<f4'] * len(names),
-                      'offsets': [4 * i for i in range(len(names))], 'itemsize': 4 * len(names)})
-    k = len(points[names[0]])
-    arr = np.zeros(k, dtype)
-    for name in names:
-        arr[name] = points[name]
-    msg = PointCloud2(height=1, width=k, point_step=dtype.itemsize, row_step=dtype.itemsize * k,
-                      is_dense=True, is_bigendian=False)
-    msg.header.frame_id = frame
-    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-                  for i, n in enumerate(names)]
-    msg.data = arr.tobytes()
-    return msg
 
 
 def _live(c: Client) -> dict[str, np.ndarray]:
@@ -269,22 +167,22 @@ def test_clicked_point_injects_the_default_particle(fresh):
         'header.frame_id', 'point']
 
 
-def test_inject_cloud(fresh):
+def test_injectmake_cloud(fresh):
     fresh.set_paused(True)
     k = 10
     points = {'x': np.linspace(-0.05, 0.05, k), 'y': np.zeros(k), 'z': np.full(k, 0.1),
               'diameter': np.full(k, 10e-6)}
-    fresh.inject_cloud.publish(_cloud(points))
+    fresh.inject_cloud.publish(make_cloud(points))
     assert fresh.spin_until(lambda: fresh.labelled('inject_cloud', {'injected'}))
     assert fresh.labelled('inject_cloud', {'injected'})[0]['count'] == k
     assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == k)
     assert np.allclose(_live(fresh)['diameter'], 10e-6)
-    short = _cloud(points)
+    short = make_cloud(points)
     short.data = short.data[:-4]
     fresh.inject_cloud.publish(short)
-    fresh.inject_cloud.publish(_cloud({'x': points['x'], 'y': points['y']}))
-    fresh.inject_cloud.publish(_cloud(dict(points, x=np.full(k, 0.2))))
-    fresh.inject_cloud.publish(_cloud(points, frame='map'))
+    fresh.inject_cloud.publish(make_cloud({'x': points['x'], 'y': points['y']}))
+    fresh.inject_cloud.publish(make_cloud(dict(points, x=np.full(k, 0.2))))
+    fresh.inject_cloud.publish(make_cloud(points, frame='map'))
     rejected = lambda: [e['field'] for e in fresh.events if e['type'] == 'rejected']  # noqa: E731
     assert fresh.spin_until(lambda: len(rejected()) == 4)
     assert rejected() == ['data', 'z', 'x, y', 'header.frame_id']
