@@ -20,8 +20,10 @@ publish_rate`` (the node), ``1 / publish_rate`` (``particle-sim run``) or, when 
 the recorded stamp interval, that interval itself (``run --every S``); and a last, shorter step
 onto a stamp that is not a whole interval further (the end of ``run --duration``).
 
-Not in a bag, so not reproducible: parameter changes at run time, the node's ``~/reset`` and
-``~/clear`` services, and the ``~/inject_cloud`` and ``/clicked_point`` inputs (refused here).
+The node announces on ``~/events`` what changes a run from outside, and the bag holds those
+events in order: ``parameters`` (accepted run-time changes: applied to the re-run, and a new
+output interval if the rate or the real-time factor changed), ``reset`` and ``clear``.
+Not reproducible: the ``~/inject_cloud`` and ``/clicked_point`` inputs (refused here).
 No rclpy: messages are decoded with ``mcap_ros2`` from the installed definitions.
 """
 
@@ -55,6 +57,7 @@ __all__ = [
 PARAMETERS_METADATA = "particle_sim.parameters"
 PARTICLES_TOPIC = "/particle_sim/particles"
 INJECT_TOPIC = "/particle_sim/inject"
+EVENTS_TOPIC = "/particle_sim/events"
 UNSUPPORTED_INPUTS = ("/particle_sim/inject_cloud", "/clicked_point")
 
 
@@ -143,7 +146,7 @@ class _Clock:
         if stamp_ns < now:
             raise ResimulationError(
                 f"recorded time goes back from {now * 1e-9:.9f} s to {stamp_ns * 1e-9:.9f} s "
-                "(a ~/reset of the node, which a bag does not record)")
+                "with no recorded reset")
         if stamp_ns > now and self.step is None:
             self.step = self._choose_step(stamp_ns - now)
         batches = []
@@ -175,6 +178,24 @@ def _compare(report: ResimulationReport, sim: Simulation, cloud: np.ndarray, t: 
         report.mismatches.append(FrameMismatch(t, f"positions deviate by up to {deviation:.3g} m"))
 
 
+def _apply_control(sim: Simulation, clock: _Clock, event: dict[str, Any]) -> _Clock:
+    """Apply a recorded control event (parameters, reset, clear); other events change nothing.
+    Returns the clock to go on with (a new one when the output interval may have changed)."""
+    kind = event.get("type")
+    if kind == "parameters":
+        try:
+            sim.update(event["changes"])
+        except ParameterError as exc:
+            raise ResimulationError(f"recorded parameter change refused: {exc}") from exc
+        return _Clock(sim)
+    if kind == "reset":
+        sim.reset()
+        return _Clock(sim)
+    if kind == "clear":
+        sim.clear()
+    return clock
+
+
 def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> ResimulationReport:
     """Re-run the engine from a bag's parameters and requests; compare with its clouds.
 
@@ -188,12 +209,15 @@ def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> Resimula
     clock = _Clock(sim)
     decode = _Decoders()
     report = ResimulationReport()
-    topics = (PARTICLES_TOPIC, INJECT_TOPIC, *UNSUPPORTED_INPUTS)
+    topics = (PARTICLES_TOPIC, INJECT_TOPIC, EVENTS_TOPIC, *UNSUPPORTED_INPUTS)
     for topic, type_name, _, data in iter_messages(path, topics):
         if topic in UNSUPPORTED_INPUTS:
             raise ResimulationError(f"the bag has input on {topic}: only {INJECT_TOPIC} "
                                     "requests can be re-simulated")
         msg = decode(type_name, data)
+        if topic == EVENTS_TOPIC:
+            clock = _apply_control(sim, clock, json.loads(msg.data))
+            continue
         if topic == INJECT_TOPIC:
             report.requests += 1
             try:

@@ -29,6 +29,11 @@ rejected or dropped, and /diagnostics counts all four (`requests_received` = `re
 + `rejected_requests` + `dropped_requests` once the queue is empty). A particle whose state
 becomes non-finite is removed by the engine with an `invalid` event (counted as `invalid`).
 
+Control events: besides the particle and request events, `~/events` announces what changes the
+run from outside, at the simulation time it takes effect: `parameters` (the accepted changes),
+`reset`, `clear` and `pause`. With the `injected` events (source, label, ids, simulation time of
+application) they make a recorded bag re-simulable (`particle-sim replay --resimulate`).
+
 Recording: with `record.mcap` set, every published message is written to the MCAP as the bytes
 that were published, with the wall clock as log time, and every injection input as received;
 with `record.rrd` set, particles, trails, impacts and the live/impact/confinement series go to a
@@ -497,6 +502,7 @@ class ParticleSimNode(Node):
         self._publish_chamber()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        self._event({'type': 'reset', 't': self.sim.t})
         self.sim.reset()
         self.counts.update(dict.fromkeys(self.counts, 0))
         self._rejections.clear()
@@ -506,6 +512,7 @@ class ParticleSimNode(Node):
         return response
 
     def _on_clear(self, request: Trigger.Request, response: Trigger.Response):
+        self._event({'type': 'clear', 't': self.sim.t})
         self.sim.clear()
         self._forget_particles()
         response.success = True
@@ -514,6 +521,7 @@ class ParticleSimNode(Node):
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
         self.paused = bool(request.data)
+        self._event({'type': 'pause', 't': self.sim.t, 'paused': self.paused})
         self._progress.clear()
         response.success, response.message = True, 'paused' if self.paused else 'running'
         return response
@@ -532,6 +540,7 @@ class ParticleSimNode(Node):
         if not changes:
             return
         self.sim.update(changes)
+        self._event({'type': 'parameters', 't': self.sim.t, 'changes': changes})
         if 'publish_rate' in changes:
             self.destroy_timer(self._timer)
             self._timer = self._create_tick_timer()
