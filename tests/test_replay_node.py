@@ -46,6 +46,13 @@ def test_node_bag_with_parameter_change_pause_clear_and_reset_resimulates(
         rclpy.shutdown()
         out = stop_node(proc)
     assert proc.returncode == 0, out
+    from mcap.reader import make_reader
+
+    with open(bag, 'rb') as f:
+        channels = make_reader(f).get_summary().channels.values()
+    (markers,) = [ch for ch in channels if ch.topic == '/particle_sim/markers']
+    qos = markers.metadata['offered_qos_profiles']
+    assert 'durability: volatile' in qos and 'durability: transient_local' in qos  # outline
     report = resimulate(bag)
     assert report.ok, report.mismatches[:5]
     assert report.requests == 3 and report.frames > 20 and report.points > 0

@@ -140,8 +140,8 @@ class ParticleSimNode(Node):
         self._mcap, self._rrd = self._open_recorders(params)
 
         self._pub_particles = self._publisher(PointCloud2, '~/particles', CLOUD_QOS)
-        self._pub_markers = self._publisher(MarkerArray, '~/markers', MARKER_QOS)
-        self._pub_chamber = self.create_publisher(MarkerArray, '~/markers', LATCHED_QOS)
+        self._pub_markers, self._pub_chamber = self._publisher(
+            MarkerArray, '~/markers', MARKER_QOS, LATCHED_QOS)
         self._pub_events = self._publisher(String, '~/events', EVENT_QOS)
         self._pub_diagnostics = self._publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self._pub_clock = self._publisher(ClockMsg, '/clock', CLOCK_QOS)
@@ -200,21 +200,23 @@ class ParticleSimNode(Node):
                                 chamber_length=sc.length, kind=sc.kind)
         return mcap, rrd
 
-    def _record_topic(self, topic: str, type_name: str, qos: QoSProfile) -> None:
+    def _record_topic(self, topic: str, type_name: str, *qos: QoSProfile) -> None:
+        """Register a recorded topic with the QoS of every publisher the node has on it."""
         if self._mcap is None:
             return
         from ..recording.mcap_writer import qos_profile_yaml
 
-        self._mcap.add_topic(topic, type_name, qos_profile_yaml(
-            depth=qos.depth,
+        self._mcap.add_topic(topic, type_name, '\n'.join(qos_profile_yaml(
+            depth=q.depth,
             durability='transient_local'
-            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else 'volatile'))
+            if q.durability == DurabilityPolicy.TRANSIENT_LOCAL else 'volatile') for q in qos))
 
-    def _publisher(self, msg_type, topic: str, qos: QoSProfile):
-        pub = self.create_publisher(msg_type, topic, qos)
+    def _publisher(self, msg_type, topic: str, *qos: QoSProfile):
+        """Publishers on `topic`, one per QoS profile, recorded under all of them."""
+        pubs = [self.create_publisher(msg_type, topic, q) for q in qos]
         module = msg_type.__module__.split('.')[0]
-        self._record_topic(pub.topic_name, f'{module}/msg/{msg_type.__name__}', qos)
-        return pub
+        self._record_topic(pubs[0].topic_name, f'{module}/msg/{msg_type.__name__}', *qos)
+        return pubs[0] if len(pubs) == 1 else pubs
 
     def close_recorders(self) -> None:
         """Finish the MCAP and the .rrd (idempotent); a failed MCAP is reported, not raised."""
