@@ -155,3 +155,22 @@ def test_a_non_finite_particle_alone_becomes_invalid(params_file, where, bad):
     assert [int(i) for i in ps.ids[:ps.n]] == [ref_ids[int(i)] for i in ref.ids[:ref.n]]
     for _ in range(5):
         check_sound(sim, sim.advance(1e-4))
+
+
+def test_labels_of_particles_gone_are_forgotten():
+    """A stream of unique labels does not grow the label table without bound."""
+    from particle_sim.engine.particles import MAX_LABELS, CapacityError, ParticleSet
+
+    ps = ParticleSet(max_particles=10 * MAX_LABELS)
+    one = np.zeros((1, 3))
+    ps.add(one, one, np.array([1e-6]), np.array([1.0]), 'kept', 0.0)
+    for k in range(3 * MAX_LABELS):
+        ps.add(one, one, np.array([1e-6]), np.array([1.0]), f'label-{k}', 0.0)
+        ps.remove(np.arange(ps.n) == ps.n - 1)  # the new particle leaves again
+    assert len(ps.labels) <= MAX_LABELS
+    assert ps.labels[ps.label[0]] == 'kept'
+    for k in range(MAX_LABELS - 1):  # now fill the table with live particles
+        ps.add(one, one, np.array([1e-6]), np.array([1.0]), f'live-{k}', 0.0)
+    with pytest.raises(CapacityError) as err:
+        ps.add(one, one, np.array([1e-6]), np.array([1.0]), 'one too many', 0.0)
+    assert err.value.field == 'label'

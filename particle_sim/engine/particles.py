@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+MAX_LABELS = 4096  # distinct labels held at once; labels of particles gone are then forgotten
+
 
 class CapacityError(ValueError):
-    """Adding particles would exceed the live-particle cap."""
+    """Adding particles would exceed a cap; `field` names what ('count' or 'label')."""
+
+    def __init__(self, message: str, field: str = 'count'):
+        super().__init__(message)
+        self.field = field
 
 
 class ParticleSet:
@@ -37,12 +43,24 @@ class ParticleSet:
         self.ids, self.label, self.t_injected = ids, label, t_injected
 
     def label_id(self, label: str) -> int:
-        """Index of `label` in the label table, adding it if new."""
+        """Index of `label` in the label table, adding it if new (a full table first forgets
+        the labels no live particle carries)."""
         index = self._label_index.get(label)
         if index is None:
+            if len(self.labels) >= MAX_LABELS:
+                self._forget_unused_labels()
             index = self._label_index[label] = len(self.labels)
             self.labels.append(label)
         return index
+
+    def _forget_unused_labels(self) -> None:
+        used, remap = np.unique(self.label[:self.n], return_inverse=True)
+        if len(used) >= MAX_LABELS:
+            raise CapacityError(f'{len(used)} distinct labels are live (at most {MAX_LABELS})',
+                                field='label')
+        self.labels = [self.labels[i] for i in used]
+        self._label_index = {name: i for i, name in enumerate(self.labels)}
+        self.label[:self.n] = remap
 
     def add(self, positions: np.ndarray, velocities: np.ndarray, diameters: np.ndarray,
             densities: np.ndarray, label: str, t: float) -> np.ndarray:

@@ -137,7 +137,9 @@ class _Clock:
         self.step: float | None = None
 
     def _choose_step(self, interval_ns: int) -> float:
-        return next((c for c in self._candidates if _ns(c) == interval_ns), interval_ns / 1e9)
+        # stamps are rounded to ns, so an interval of c s shows as round(c) +- 1 ns
+        return next((c for c in self._candidates if abs(_ns(c) - interval_ns) <= 1),
+                    interval_ns / 1e9)
 
     def advance_to(self, stamp_ns: int) -> list:
         """Advance to the stamp; returns the event batches. Raises if time went backwards."""

@@ -424,7 +424,7 @@ class ParticleSimNode(Node):
                 else:
                     ids = self.sim.add_particles(*payload, label=label)
             except CapacityError as exc:
-                self._reject(source, 'count', str(exc), label)
+                self._reject(source, exc.field, str(exc), label)
                 continue
             self.counts['injected'] += len(ids)
             self.counts['injected_requests'] += 1
