@@ -19,7 +19,10 @@ result does not depend on the thread count.
 Boundary crossings (wall r = r_wall = wall_radius_ratio a, less D/2 for surface contact;
 headwall z = 0; exit z = L) are located inside the step where they occur: the step length to
 the crossing is found by regula falsi on the boundary function, re-integrating from the step's
-start, so an event's position carries the integrator's accuracy rather than the step's.
+start, so an event's position carries the integrator's accuracy rather than the step's. A step
+whose result is not finite, or whose crossing cannot be put on the boundary (a step far too
+large, carrying the stages out of the chamber), is halved and retried; a particle that still
+fails, or starts with a non-finite state or a non-positive size or density, leaves as INVALID.
 
 The gas is read from `profile_table` (the exact profiles, interpolated to ~1e-12).
 
@@ -50,9 +53,9 @@ from .profile_table import S_MAX, table_profile, table_values
 ALIVE, WALL, HEADWALL, EXIT, INVALID = 0, 1, 2, 3, 4
 KIND_BV, KIND_SRM = 0, 1
 
-# Layout of the geometry/step array `g`.
 _INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np.float64)
 
+# Layout of the geometry/step array `g`.
 RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES, WALL_RADIUS = \
     range(8)
 N_GEOMETRY = 8
