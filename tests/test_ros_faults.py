@@ -36,17 +36,14 @@ def _wait_for_bag(path, size: int = 1, timeout: float = 30.0) -> None:
     assert path.exists() and path.stat().st_size >= size
 
 
-@pytest.mark.parametrize('where', ['missing directory', 'read-only directory', 'a directory',
+@pytest.mark.parametrize('where', ['missing directory', 'under a regular file', 'a directory',
                                    '/dev/full'])
 def test_unwritable_recording_stops_the_node_at_start(colcon_install, ros_env, tmp_path, where):
     if where == 'missing directory':
         path = tmp_path / 'no' / 'such' / 'run.mcap'
-    elif where == 'read-only directory':
-        ro = tmp_path / 'ro'
-        ro.mkdir(mode=0o500)
-        path = ro / 'run.mcap'
-        if _writable(ro):
-            pytest.skip('running as a user that ignores directory permissions (root)')
+    elif where == 'under a regular file':  # unwritable even as root (CI runs as root)
+        (tmp_path / 'plain').write_text('')
+        path = tmp_path / 'plain' / 'run.mcap'
     elif where == 'a directory':
         path = tmp_path
     else:
@@ -56,15 +53,6 @@ def test_unwritable_recording_stops_the_node_at_start(colcon_install, ros_env, t
     assert proc.returncode == 2, out
     assert 'cannot record' in out and str(path) in out, out
     assert 'Traceback' not in out
-
-
-def _writable(directory) -> bool:
-    try:
-        (directory / 'probe').touch()
-    except PermissionError:
-        return False
-    (directory / 'probe').unlink()
-    return True
 
 
 @pytest.fixture
