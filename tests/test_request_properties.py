@@ -6,25 +6,18 @@ import math
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_request import DEFAULTS  # the same chamber and limits as the table tests
 
 from particle_sim.engine.request import (
     DISTRIBUTIONS,
     MAX_DIAMETER,
     MAX_LABEL,
     InjectionRequest,
-    RequestDefaults,
     RequestError,
     parse_request,
     request_to_dict,
 )
 
-DEFAULTS = RequestDefaults(
-    diameter=25.0e-6,
-    density_ratio=100.0,
-    chamber_radius=0.1,
-    chamber_length_ratio=5.0,
-    max_count=1000,
-)
 BOUNDED = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 KEYS = ["count", "position", "spread", "diameter", "density_ratio", "density", "velocity", "label"]
