@@ -192,4 +192,4 @@ def test_ros_republishes_the_clouds_in_order_at_the_recorded_pace(bag, tmp_path,
     assert stamps == sorted(stamps)
     # run bags are logged at simulation time: 0.2 s recorded, 0.4 s at rate 0.5
     span = received[-1][0] - received[0][0]
-    assert span == pytest.approx((stamps[-1] - stamps[0]) * 1e-9 / rate, abs=0.25)
+    assert span == pytest.approx((stamps[-1] - stamps[0]) * 1e-9 / rate, rel=0.3)  # not 1x
