@@ -215,7 +215,7 @@ def etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, x, y, z, vx, vy, vz):
 
 @njit(cache=True)
 def _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s):
-    """etd_step from the state array s (6,) with its gas sample smp0."""
+    """etd_step from the state s (x, y, z, vx, vy, vz) with its gas sample smp0."""
     return etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, s[0], s[1], s[2], s[3], s[4], s[5])
 
 
@@ -288,9 +288,7 @@ def _step_length(g, smp, remaining):
 @njit(cache=True)
 def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt,
                  status, event_t, event_state):
-    s = np.empty(6)
-    for k in range(6):
-        s[k] = state[k, i]
+    s = (state[0, i], state[1, i], state[2, i], state[3, i], state[4, i], state[5, i])
     sound = 0.0 < diameter < math.inf and 0.0 < density < math.inf
     for k in range(6):
         sound = sound and math.isfinite(s[k])
@@ -337,8 +335,7 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt,
         if which != ALIVE:
             _finish(i, which, t + best, e, status, event_t, event_state)
             return
-        for k in range(6):
-            s[k] = e[k]
+        s = e
         t += h
     for k in range(6):
         state[k, i] = s[k]
