@@ -138,24 +138,37 @@ def _remainder_at(smp, g, coef, c, lam, blend, vx, vy, vz):
         k = coef[4] * c[GRAVITY]
         return lam * ux + k * c[GX], lam * uy + k * c[GY], lam * uz + k * c[GZ]
     wx, wy, wz = ux - vx, uy - vy, uz - vz
-    if blend < 1.0:
-        # u - v = (Du/Dt - a_other) / lambda to first order in 1/lambda (Saffman left out)
-        k_fluid = 1.0 - coef[3]
-        k_grav = coef[4] * c[GRAVITY]
-        ex = (k_fluid * (smp[3] * ux + smp[4] * uy + smp[5] * uz) - coef[2] * smp[12]
-              - k_grav * c[GX]) / lam
-        ey = (k_fluid * (smp[6] * ux + smp[7] * uy + smp[8] * uz) - coef[2] * smp[13]
-              - k_grav * c[GY]) / lam
-        ez = (k_fluid * (smp[9] * ux + smp[10] * uy + smp[11] * uz) - coef[2] * smp[14]
-              - k_grav * c[GZ]) / lam
-        mx = blend * wx + (1.0 - blend) * ex
-        my = blend * wy + (1.0 - blend) * ey
-        mz = blend * wz + (1.0 - blend) * ez
-    else:
-        mx, my, mz = wx, wy, wz
+    mx, my, mz = _slip_seen(smp, g, coef, c, lam, blend, vx, vy, vz)
     ax, ay, az = other_acceleration(coef, c, smp, mx, my, mz)
     dl = drag_rate(coef, c, mx, my, mz) - lam
     return lam * ux + dl * wx + ax, lam * uy + dl * wy + ay, lam * uz + dl * wz + az
+
+
+@njit(cache=True)
+def _slip_seen(smp, g, coef, c, lam, blend, vx, vy, vz):
+    """The slip (m/s) the slip-dependent terms see: blend * (u - v) + (1 - blend) * w_eq."""
+    wx, wy, wz = smp[0] - vx, smp[1] - vy, smp[2] - vz
+    if blend >= 1.0:
+        return wx, wy, wz
+    ux, uy, uz = smp[0], smp[1], smp[2]
+    k_fluid = 1.0 - coef[3]
+    k_grav = coef[4] * c[GRAVITY]
+    ex = (k_fluid * (smp[3] * ux + smp[4] * uy + smp[5] * uz) - coef[2] * smp[12]
+          - k_grav * c[GX]) / lam
+    ey = (k_fluid * (smp[6] * ux + smp[7] * uy + smp[8] * uz) - coef[2] * smp[13]
+          - k_grav * c[GY]) / lam
+    ez = (k_fluid * (smp[9] * ux + smp[10] * uy + smp[11] * uz) - coef[2] * smp[14]
+          - k_grav * c[GZ]) / lam
+    return (blend * wx + (1.0 - blend) * ex, blend * wy + (1.0 - blend) * ey,
+            blend * wz + (1.0 - blend) * ez)
+
+
+@njit(cache=True)
+def _blend(lam, h):
+    """1 / (1 + (lam h / 2)^8): 1 for a non-stiff particle, 0 for a stiff one."""
+    q2 = 0.25 * (lam * h) ** 2
+    q4 = q2 * q2
+    return 1.0 / (1.0 + q4 * q4)
 
 
 @njit(cache=True)
@@ -182,9 +195,7 @@ def etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, x, y, z, vx, vy, vz):
     blend = 1 / (1 + (lam h / 2)^8), where w_eq = (Du/Dt - a_other) / lam is the equilibrium
     slip of a stiff particle at the stage's position (first order in 1/lam).
     """
-    q2 = 0.25 * (lam * h) ** 2
-    q4 = q2 * q2
-    blend = 1.0 / (1.0 + q4 * q4)
+    blend = _blend(lam, h)
     e2, a1, a2, _, _ = _phi(-0.5 * lam * h)
     e1, p1, p2, p3, p4 = _phi(-lam * h)
     hh = 0.5 * h
