@@ -66,6 +66,7 @@ class Client:
         self.cloud: PointCloud2 | None = None
         self.clock: list[tuple[float, float]] = []
         self.diagnostics: dict[str, str] = {}
+        self.diagnostics_history: list[dict[str, str]] = []
         self.diagnostics_level = b'\x00'
         self.diagnostics_message = ''
         n = self.node
@@ -95,6 +96,7 @@ class Client:
         for status in msg.status:
             if status.name == 'particle_sim: simulation':
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
+                self.diagnostics_history.append(self.diagnostics)
                 self.diagnostics_level = status.level
                 self.diagnostics_message = status.message
 

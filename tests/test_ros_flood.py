@@ -124,11 +124,9 @@ def test_flood(node, client, colcon_install, ros_env, tmp_path, bag):
         [sys.executable, '-c', f'import sys; sys.path.insert(0, {str(tests_dir)!r}); '
          f'import ros_client; ros_client.flood_main({str(corpus_file)!r}, {RATE}, {SECONDS})'],
         env=install_env(colcon_install, ros_env), stdout=subprocess.PIPE, text=True)
-    diag_during = []
+    history_start = len(c.diagnostics_history)
     while flood.poll() is None:
         rclpy.spin_once(c.node, timeout_sec=0.01)
-        if c.diagnostics and (not diag_during or diag_during[-1] is not c.diagnostics):
-            diag_during.append(c.diagnostics)
     out, _ = flood.communicate()
     assert flood.returncode == 0, out
     summary = json.loads(out.strip().splitlines()[-1])
@@ -178,8 +176,7 @@ def test_flood(node, client, colcon_install, ros_env, tmp_path, bag):
         <= malformed_sent
 
     # the shedding was said in /diagnostics, and the tick period held
-    assert any(x.get('shedding') == 'True' for x in diag_during + [d]) or \
-        c.diagnostics_message != 'ok'
+    assert any(x.get('shedding') == 'True' for x in c.diagnostics_history[history_start:])
     # ticks seen on /clock during the flood (the node's own tick_interval_ms_p99 spans its last
     # 300 ticks, which here still hold the warm-up compilation)
     wall, sim = np.array(flood_clock).T
