@@ -143,12 +143,12 @@ def test_flood(node, client, colcon_install, ros_env, tmp_path, bag):
     d = c.diagnostics
     assert node.poll() is None, 'the node died'
 
-    # A message the node never takes from DDS (its reader holds 1000) cannot be counted by it:
-    # on an idle 2-core machine that is none; a loaded CI machine may lose a few. Everything
+    # The node's input readers keep all samples (reliable, KEEP_ALL), so DDS slows the sender
+    # instead of overwriting requests unread: every one sent reaches the node, and everything
     # the node took is accounted for: received = injected + rejected + dropped.
     counts = {k: _diag(c, k) - base[k] for k in base}
     lost_in_dds = total - counts['requests_received']
-    assert 0 <= lost_in_dds <= 0.05 * total, (lost_in_dds, counts)
+    assert lost_in_dds == 0, (lost_in_dds, counts)
     assert (counts['requests_injected'] + counts['rejected_requests']
             + counts['dropped_requests']) == counts['requests_received'], counts
     assert counts['dropped_requests'] > 0, 'the flood should overload the request budget'

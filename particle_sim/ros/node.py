@@ -59,7 +59,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import PointCloud2
@@ -97,7 +97,10 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 EVENT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-INPUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# Inputs keep all samples: a reliable sender that outruns the node is slowed by DDS flow control
+# instead of having its requests overwritten unread in a full reader.
+INPUT_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                       reliability=ReliabilityPolicy.RELIABLE)
 CLOUD_INPUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -208,6 +211,7 @@ class ParticleSimNode(Node):
 
         self._mcap.add_topic(topic, type_name, '\n'.join(qos_profile_yaml(
             depth=q.depth,
+            history='keep_all' if q.history == HistoryPolicy.KEEP_ALL else 'keep_last',
             durability='transient_local'
             if q.durability == DurabilityPolicy.TRANSIENT_LOCAL else 'volatile') for q in qos))
 
