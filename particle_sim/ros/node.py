@@ -14,9 +14,10 @@ QoS (all reliable, volatile unless said):
 - `~/markers` depth 2 for particles/trails/impacts, plus a second, transient-local depth-1
   publisher on the same topic for the chamber outline (latched: a late RViz still gets it).
 - `~/events` depth 1000: a boundary crossing of many particles arrives as a burst.
-- `/diagnostics` depth 10, `/clock` depth 1; inputs depth 1000 (`~/inject_cloud` 100): about a
-  second of a 1000/s flood waits in the reader while a tick runs, instead of being overwritten
-  unseen (a request the node never takes is one it cannot count).
+- `/diagnostics` depth 10, `/clock` depth 1; `~/inject` and `/clicked_point` reliable and
+  KEEP_ALL: a flood waits in the reader (and DDS slows a reliable sender) while a tick runs,
+  instead of being overwritten unseen (a request the node never takes is one it cannot count);
+  `~/inject_cloud` depth 100 (a cloud can be large).
 
 Hostile input and overload (SPEC §4): every input is validated in its callback; a refusal is a
 `rejected` event naming the field and the reason, a warning in the log and a count in
