@@ -6,6 +6,7 @@ FILE`, so a scenario is defined once, in `msg_configs/`.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +15,24 @@ import yaml
 from .parameters import ParameterError, check_value, flatten
 
 NODE_NAME = 'particle_sim'
+
+
+def scenario_file(name: str) -> Path:
+    """A file of the package's `msg_configs/` (e.g. 'bv_reference.yaml'): from the source tree,
+    else from the installed package share (pip prefix, or the ament index of a colcon install)."""
+    candidates = [Path(__file__).resolve().parents[2] / 'msg_configs' / name,
+                  Path(sys.prefix) / 'share' / NODE_NAME / 'msg_configs' / name]
+    found = next((path for path in candidates if path.is_file()), None)
+    if found is None:
+        try:
+            from ament_index_python.packages import get_package_share_directory
+
+            found = Path(get_package_share_directory(NODE_NAME)) / 'msg_configs' / name
+        except (ImportError, LookupError, OSError, ValueError):
+            pass
+    if found is None or not found.is_file():
+        raise ParameterError('--params', f'no scenario file {name!r} in {candidates[0].parent}')
+    return found
 
 
 def read_params_file(path: str | Path) -> dict[str, Any]:

@@ -24,6 +24,7 @@ import numpy as np  # noqa: E402
 from ..engine.simulation import Simulation  # noqa: E402
 from ..physics.forces import FORCE_NAMES  # noqa: E402
 from ..physics.parameters import Scenario, scenario  # noqa: E402
+from ..physics.params_file import read_params_file, scenario_file  # noqa: E402
 
 SRM_GAS_NU = 1.0e-4  # m^2/s: eps a U_w at the Table 3-1 reference (0.001 * 0.1 m * 1 m/s)
 SRM_GAS_DENSITY = 0.3  # kg/m^3: mu / nu = 3e-5 / 1e-4
@@ -41,24 +42,23 @@ def forces_only(*names: str) -> dict[str, bool]:
 
 
 def srm_reference(wall_velocity: float = 1.0, **overrides: Any) -> Scenario:
-    """Table 3-1: a = 0.1 m, L/a = 20, mu = 3e-5 Pa s, delta = 500, D = 100 um; the gas fixed
-    (rho_f = 0.3 kg/m^3) so eps = nu / (a U_w) follows the wall velocity U_w (m/s)."""
-    a = 0.1
-    p = {'chamber': 'srm', 'chamber_radius': a, 'length_ratio': 20.0,
-         'srm.wall_velocity': wall_velocity, 'srm.epsilon': SRM_GAS_NU / (a * wall_velocity),
-         'gas.viscosity': 3.0e-5, 'gas.density': SRM_GAS_DENSITY,
-         'particle.diameter': 100e-6, 'particle.density_ratio': 500.0}
+    """Table 3-1 (`msg_configs/srm_reference.yaml`: a = 0.1 m, L/a = 20, mu = 3e-5 Pa s,
+    delta = 500, D = 100 um) with the gas fixed (rho_f = 0.3 kg/m^3), so eps = nu / (a U_w)
+    follows the wall velocity U_w (m/s)."""
+    p = read_params_file(scenario_file('srm_reference.yaml'))
+    p.update({'srm.wall_velocity': wall_velocity,
+              'srm.epsilon': SRM_GAS_NU / (p['chamber_radius'] * wall_velocity),
+              'gas.density': SRM_GAS_DENSITY})
     p.update(overrides)
     return scenario(p)
 
 
 def bv_reference(reading: str = 'B', **overrides: Any) -> Scenario:
-    """Table 3-2: U = 50 m/s, a = 0.1 m, L/a = 5, kappa = 0.05, V = 250, delta = 100,
-    D = 25 um, with the gas of `reading` ('A' or 'B', module docstring)."""
-    p = {'chamber': 'bv', 'chamber_radius': 0.1, 'length_ratio': 5.0,
-         'bv.inlet_velocity': 50.0, 'bv.kappa': 0.05, 'bv.vortex_reynolds': 250.0,
-         'gas.viscosity': 3.0e-5, 'gas.density': BV_READINGS[reading],
-         'particle.diameter': 25e-6, 'particle.density_ratio': 100.0}
+    """Table 3-2 (`msg_configs/bv_reference.yaml`: U = 50 m/s, a = 0.1 m, L/a = 5,
+    kappa = 0.05, V = 250, delta = 100, D = 25 um) with the gas of `reading` ('A' or 'B',
+    module docstring)."""
+    p = read_params_file(scenario_file('bv_reference.yaml'))
+    p['gas.density'] = BV_READINGS[reading]
     p.update(overrides)
     return scenario(p)
 
