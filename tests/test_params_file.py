@@ -42,3 +42,10 @@ def test_params_file_errors_name_the_file(tmp_path):
     with pytest.raises(ParameterError) as err:
         read_params_file(path)
     assert err.value.name == 'gas.density'
+
+
+def test_params_file_reads_exponent_literals_as_numbers(tmp_path):
+    path = tmp_path / 'p.yaml'
+    path.write_text('particle_sim:\n  ros__parameters:\n    max_step: 1e-5\n'
+                    '    particle: {diameter: 25e-6}\n')
+    assert read_params_file(path) == {'max_step': 1e-5, 'particle.diameter': 25e-6}

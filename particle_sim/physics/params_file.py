@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from .parameters import ParameterError, check_value, flatten
+from .parameters import SPECS, ParameterError, check_value, flatten
 
 NODE_NAME = 'particle_sim'
 
@@ -63,7 +63,7 @@ def read_params_file(path: str | Path) -> dict[str, Any]:
         flat.update(flatten(body['ros__parameters']))
     if not found:
         raise ParameterError('--params', f'{path}: no "{NODE_NAME}:" section')
-    return {name: check_value(name, value) for name, value in flat.items()}
+    return {name: _checked(name, value) for name, value in flat.items()}
 
 
 def parse_set(assignment: str) -> tuple[str, Any]:
@@ -76,15 +76,16 @@ def parse_set(assignment: str) -> tuple[str, Any]:
         value = yaml.safe_load(raw) if raw.strip() else ''
     except yaml.YAMLError as exc:
         raise ParameterError(name, f'cannot parse value {raw!r}: {exc}') from exc
-    if isinstance(value, str):
-        try:  # PyYAML reads 1e-6 (no dot) as a string
-            value = float(value) if name in _numeric_names() else value
+    return name, _checked(name, value)
+
+
+def _checked(name: str, value: Any) -> Any:
+    """check_value, reading a float literal that PyYAML left a string (it reads 1e-6, with no
+    dot, as a string) as the number it is for a floating-point parameter."""
+    spec = SPECS.get(name)
+    if isinstance(value, str) and spec is not None and isinstance(spec.default, float):
+        try:
+            value = float(value)
         except ValueError:
             pass
-    return name, check_value(name, value)
-
-
-def _numeric_names() -> set[str]:
-    from .parameters import PARAMETERS
-
-    return {p.name for p in PARAMETERS if isinstance(p.default, float)}
+    return check_value(name, value)
