@@ -27,6 +27,7 @@ label: replay-test
 """
 PARTICLES = '/particle_sim/particles'
 INJECT = '/particle_sim/inject'
+EVENTS = '/particle_sim/events'
 ROS_DOMAIN = 117  # this module's own ROS_DOMAIN_ID
 
 
@@ -46,7 +47,7 @@ def bag(tmp_path_factory) -> Path:
 
 
 def rewrite(src: Path, dst: Path, params=None, request=None) -> Path:
-    """A copy of a bag with some parameters and the request's fields changed."""
+    """A copy of a bag with some parameters and the applied request's fields changed."""
     metadata = read_metadata(src)
     metadata['particle_sim.parameters'].update(params or {})
     channels = read_channels(src)
@@ -54,9 +55,10 @@ def rewrite(src: Path, dst: Path, params=None, request=None) -> Path:
         for topic, info in channels.items():
             out.add_topic(topic, info.type_name, info.qos_yaml)
         for topic, type_name, log_time, data in iter_messages(src):
-            if topic == INJECT and request:
+            event = json.loads(decode(type_name, data).data) if topic == EVENTS else {}
+            if request and event.get('type') == 'injected':  # the request as applied
                 msg = decode(type_name, data)
-                msg.data = json.dumps(dict(json.loads(msg.data), **request))
+                msg.data = json.dumps(dict(event, request=dict(event['request'], **request)))
                 out.write_message(topic, msg, log_time)
             else:
                 out.write(topic, data, log_time)

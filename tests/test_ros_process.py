@@ -11,6 +11,7 @@ import pytest
 from conftest import REPO, domain_id_for, install_env
 
 from particle_sim.recording.mcap_reader import is_complete, iter_messages
+from particle_sim.recording.resimulate import resimulate
 
 pytestmark = pytest.mark.ros
 
@@ -55,3 +56,8 @@ def test_demo_runs_the_fig_5_4_case(ros_env, tmp_path):
     assert is_complete(run_dir / 'run.mcap') and f'rerun {run_dir / "run.rrd"}' in out
     topics = [topic for topic, *_ in iter_messages(run_dir / 'run.mcap')]
     assert topics.count('/particle_sim/inject') == 4  # every request, as received
+    # the demo's 4 requests are applied over more than one tick (the request budget): the bag
+    # still re-runs exactly, from the `injected` events
+    report = resimulate(run_dir / 'run.mcap')
+    assert report.ok and report.requests == 4 and report.max_deviation == 0.0, \
+        report.mismatches[:3]

@@ -93,9 +93,14 @@ class Outputs:
 
         self.mcap.write(topic, serialize_message(String(data=text)), int(round(t * 1e9)))
 
-    def request(self, req_dict: dict, t: float) -> None:
+    def request(self, req_dict: dict, ids: np.ndarray, t: float) -> None:
+        """A request applied at t: the input, and its `injected` event as the node has it."""
         if self.mcap:
             self._string(f'{NAMESPACE}/inject', json.dumps(req_dict), t)
+            self._string(f'{NAMESPACE}/events', json.dumps({
+                'type': 'injected', 'source': 'inject', 'label': req_dict['label'],
+                'count': len(ids), 'first_id': int(ids[0]), 'last_id': int(ids[-1]), 't': t,
+                'request': req_dict}), t)
 
     def frame(self, counts: dict[str, int]) -> None:
         """The live particles at the simulation's current time."""
@@ -199,8 +204,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     counts = dict.fromkeys(('injected', *EVENT_TYPES.values()), 0)
     for req in requests:
-        counts['injected'] += len(sim.inject(req))
-        outputs.request(request_to_dict(req), sim.t)
+        ids = sim.inject(req)
+        counts['injected'] += len(ids)
+        outputs.request(request_to_dict(req), ids, sim.t)
     started = time.perf_counter()
     from tqdm import tqdm
 

@@ -1,18 +1,16 @@
 """Re-running a recorded run from its bag and comparing it with the recorded particles.
 
 The bag holds what a run needs: the parameters (metadata ``particle_sim.parameters``, values as
-strings or JSON) and every injection request (``/particle_sim/inject``, std_msgs/String). The
-engine is deterministic given the parameters (the seed among them), the requests, the simulation
-times they were applied at and the sequence of ``advance(dt)`` calls, so re-running it reproduces
-the recorded clouds exactly, i.e. bit for bit after casting the engine's float64 to the cloud's
-float32.
+strings or JSON) and, in the ``injected`` events on ``/particle_sim/events``, every injection
+request as it was applied (normalised, with the ids it got). The engine is deterministic given
+the parameters (the seed among them), the requests, the simulation times they were applied at
+and the sequence of ``advance(dt)`` calls, so re-running it reproduces the recorded clouds
+exactly, i.e. bit for bit after casting the engine's float64 to the cloud's float32.
 
 Replaying in file order is what recovers the times: a writer queues messages in the order it
-makes them, so a request comes after the cloud of the tick before it was applied and before the
-next one. ``particle-sim run`` logs requests at their simulation time; the node logs them at the
-wall-clock time they arrived and applies them at the start of the next tick, at the simulation
-time of the last cloud published before them. Both are "the current time" when the bag is read
-in order.
+makes them, and the node and ``particle-sim run`` both publish a request's ``injected`` event
+when it is applied, before the tick's advance; the raw ``~/inject`` messages are the inputs as
+received (the node may apply them ticks later, when a tick's request budget is spent).
 
 The engine's result depends on ``dt`` itself, not only on the time reached, so the re-run
 advances in the recorder's increments: the output interval, taken as ``real_time_factor /
@@ -180,6 +178,23 @@ def _compare(report: ResimulationReport, sim: Simulation, cloud: np.ndarray, t: 
         report.mismatches.append(FrameMismatch(t, f"positions deviate by up to {deviation:.3g} m"))
 
 
+def _inject(sim: Simulation, report: ResimulationReport, event: dict[str, Any]) -> None:
+    """Apply the request of a recorded `injected` event, at the time it was applied then."""
+    request = event.get("request")
+    if request is None:
+        raise ResimulationError(f"an injected event without its request (source "
+                                f"{event.get('source')!r}): cannot be re-simulated")
+    report.requests += 1
+    try:
+        ids = sim.inject(parse_request(json.dumps(request), sim.request_defaults()))
+    except (RequestError, CapacityError) as exc:
+        raise ResimulationError(f"a recorded request is refused on re-run: {exc}") from exc
+    if (int(ids[0]), len(ids)) != (event.get("first_id"), event.get("count")):
+        raise ResimulationError(f"request {event.get('label')!r} got ids {int(ids[0])}.. "
+                                f"({len(ids)}), recorded {event.get('first_id')}.. "
+                                f"({event.get('count')})")
+
+
 def _apply_control(sim: Simulation, clock: _Clock, event: dict[str, Any]) -> _Clock:
     """Apply a recorded control event (parameters, reset, clear); other events change nothing.
     Returns the clock to go on with (a new one when the output interval may have changed)."""
@@ -211,21 +226,20 @@ def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> Resimula
     clock = _Clock(sim)
     decode = _Decoders()
     report = ResimulationReport()
-    topics = (PARTICLES_TOPIC, INJECT_TOPIC, EVENTS_TOPIC, *UNSUPPORTED_INPUTS)
+    topics = (PARTICLES_TOPIC, EVENTS_TOPIC, *UNSUPPORTED_INPUTS)
     for topic, type_name, _, data in iter_messages(path, topics):
         if topic in UNSUPPORTED_INPUTS:
             raise ResimulationError(f"the bag has input on {topic}: only {INJECT_TOPIC} "
                                     "requests can be re-simulated")
         msg = decode(type_name, data)
         if topic == EVENTS_TOPIC:
-            clock = _apply_control(sim, clock, json.loads(msg.data))
-            continue
-        if topic == INJECT_TOPIC:
-            report.requests += 1
-            try:
-                sim.inject(parse_request(msg.data, sim.request_defaults()))
-            except (RequestError, CapacityError):
-                report.rejected += 1  # refused when recorded too: it changed nothing
+            event = json.loads(msg.data)
+            if event.get("type") == "injected":
+                _inject(sim, report, event)
+            elif event.get("type") == "rejected":
+                report.rejected += 1
+            else:
+                clock = _apply_control(sim, clock, event)
             continue
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         clock.advance_to(stamp_ns)

@@ -433,9 +433,11 @@ class ParticleSimNode(Node):
                 continue
             self.counts['injected'] += len(ids)
             self.counts['injected_requests'] += 1
-            self._event({'type': 'injected', 'source': source, 'label': label,
-                         'count': len(ids), 'first_id': int(ids[0]), 'last_id': int(ids[-1]),
-                         't': self.sim.t})
+            event = {'type': 'injected', 'source': source, 'label': label, 'count': len(ids),
+                     'first_id': int(ids[0]), 'last_id': int(ids[-1]), 't': self.sim.t}
+            if source == 'inject':  # the request as applied, for re-simulation from a bag
+                event['request'] = request_to_dict(payload)
+            self._event(event)
 
     def _admit(self, source: str) -> bool:
         """Count a received request; False (dropped, counted) if the queue is full."""
