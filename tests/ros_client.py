@@ -7,6 +7,8 @@ import json
 import signal
 import subprocess
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +146,19 @@ class Client:
         """Until the node publishes clouds and listens on `~/inject`."""
         return self.spin_until(
             lambda: self.cloud is not None and self.inject.get_subscription_count() > 0, timeout)
+
+
+@contextmanager
+def connected_client() -> Iterator[Client]:
+    """rclpy up and a Client that has seen the node (its clouds and its `~/inject`)."""
+    rclpy.init()
+    c = Client()
+    try:
+        assert c.wait_for_node(), 'the node did not come up'
+        yield c
+    finally:
+        c.node.destroy_node()
+        rclpy.shutdown()
 
 
 def make_cloud(points: dict[str, np.ndarray], frame: str = 'chamber') -> PointCloud2:

@@ -1,8 +1,8 @@
 """A bag recorded by the node, with run-time interventions, re-simulated exactly."""
 
 import pytest
-import rclpy
-from ros_client import Client, start_node, stop_node
+from mcap.reader import make_reader
+from ros_client import connected_client, start_node, stop_node
 from std_srvs.srv import SetBool, Trigger
 
 from particle_sim.recording.resimulate import resimulate
@@ -18,36 +18,12 @@ def test_node_bag_with_parameter_change_pause_clear_and_reset_resimulates(
     bag = tmp_path / 'node.mcap'
     proc = start_node(colcon_install, ros_env, 'real_time_factor:=0.05',
                       f'record.mcap:={bag}')
-    rclpy.init()
     try:
-        c = Client()
-        assert c.wait_for_node(), 'the node did not come up'
-        c.send(REQUEST)
-        assert c.spin_until(lambda: c.of_type('injected'))
-        c.spin_for(0.5)
-        assert c.set_param('forces.saffman', False).successful
-        assert c.set_param('real_time_factor', 0.08).successful
-        c.spin_for(0.5)
-        assert c.call(c.pause, SetBool.Request(data=True)).success
-        c.spin_for(0.3)
-        assert c.call(c.pause, SetBool.Request(data=False)).success
-        assert c.call(c.clear, Trigger.Request()).success
-        c.send(REQUEST)
-        assert c.spin_until(lambda: len(c.of_type('injected')) == 2)
-        c.spin_for(0.5)
-        assert c.call(c.reset, Trigger.Request()).success
-        c.send(REQUEST)
-        assert c.spin_until(lambda: len(c.of_type('injected')) == 3)
-        c.spin_for(0.5)
-        kinds = [e['type'] for e in c.events]
-        assert {'parameters', 'pause', 'clear', 'reset'} <= set(kinds)
-        c.node.destroy_node()
+        with connected_client() as c:
+            _intervene(c)
     finally:
-        rclpy.shutdown()
         out = stop_node(proc)
     assert proc.returncode == 0, out
-    from mcap.reader import make_reader
-
     with open(bag, 'rb') as f:
         channels = make_reader(f).get_summary().channels.values()
     (markers,) = [ch for ch in channels if ch.topic == '/particle_sim/markers']
@@ -57,3 +33,26 @@ def test_node_bag_with_parameter_change_pause_clear_and_reset_resimulates(
     assert report.ok, report.mismatches[:5]
     assert report.requests == 3 and report.frames > 20 and report.points > 0
     assert report.max_deviation == 0.0
+
+
+def _intervene(c) -> None:
+    """Inject, change parameters, pause, clear, reset: every kind of outside change."""
+    c.send(REQUEST)
+    assert c.spin_until(lambda: c.of_type('injected'))
+    c.spin_for(0.5)
+    assert c.set_param('forces.saffman', False).successful
+    assert c.set_param('real_time_factor', 0.08).successful
+    c.spin_for(0.5)
+    assert c.call(c.pause, SetBool.Request(data=True)).success
+    c.spin_for(0.3)
+    assert c.call(c.pause, SetBool.Request(data=False)).success
+    assert c.call(c.clear, Trigger.Request()).success
+    c.send(REQUEST)
+    assert c.spin_until(lambda: len(c.of_type('injected')) == 2)
+    c.spin_for(0.5)
+    assert c.call(c.reset, Trigger.Request()).success
+    c.send(REQUEST)
+    assert c.spin_until(lambda: len(c.of_type('injected')) == 3)
+    c.spin_for(0.5)
+    kinds = [e['type'] for e in c.events]
+    assert {'parameters', 'pause', 'clear', 'reset'} <= set(kinds)

@@ -26,7 +26,7 @@ import psutil
 import pytest
 import rclpy
 from conftest import install_env
-from ros_client import Client, start_node, stop_node
+from ros_client import Client, connected_client, start_node, stop_node
 
 from particle_sim.recording.mcap_reader import is_complete, iter_messages
 
@@ -88,12 +88,8 @@ def node(colcon_install, ros_env, bag):
 
 @pytest.fixture(scope='module')
 def client(node):
-    rclpy.init()
-    c = Client()
-    assert c.wait_for_node(), 'the node did not come up'
-    yield c
-    c.node.destroy_node()
-    rclpy.shutdown()
+    with connected_client() as c:
+        yield c
 
 
 def _diag(c: Client, key: str) -> int:

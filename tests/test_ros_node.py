@@ -8,10 +8,9 @@ import subprocess
 
 import numpy as np
 import pytest
-import rclpy
 from conftest import REPO, install_env
 from geometry_msgs.msg import PointStamped
-from ros_client import Client, make_cloud, start_node, stop_node
+from ros_client import Client, connected_client, make_cloud, start_node, stop_node
 from std_srvs.srv import SetBool, Trigger
 
 from particle_sim.engine.simulation import Simulation
@@ -41,12 +40,8 @@ def node_process(colcon_install, ros_env):
 
 @pytest.fixture(scope='module')
 def client(node_process):
-    rclpy.init()
-    c = Client()
-    assert c.wait_for_node(), 'the node did not come up'
-    yield c
-    c.node.destroy_node()
-    rclpy.shutdown()
+    with connected_client() as c:
+        yield c
 
 
 @pytest.fixture
