@@ -15,7 +15,8 @@ EVENT_TYPES = {WALL: 'wall_impact', HEADWALL: 'headwall', EXIT: 'exit', INVALID:
 class EventBatch:
     """Events of one advance: `kind` (stepper status codes), `ids`, `t` (s), `state` (k, 6) SI
     at the event, `diameter` (m), `label` (str per event); `radius`, `length` of the chamber (m)
-    for the nondimensional columns."""
+    for the nondimensional columns; `steps` and `rejected`: the tracer's accepted and rejected
+    steps of each particle over its life."""
 
     kind: np.ndarray
     ids: np.ndarray
@@ -26,6 +27,8 @@ class EventBatch:
     label: list[str]
     radius: float
     length: float
+    steps: np.ndarray
+    rejected: np.ndarray
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -33,14 +36,16 @@ class EventBatch:
     @classmethod
     def empty(cls, radius: float, length: float) -> EventBatch:
         return cls(np.zeros(0, np.int8), np.zeros(0, np.uint32), np.zeros(0), np.zeros((0, 6)),
-                   np.zeros(0), np.zeros(0), [], radius, length)
+                   np.zeros(0), np.zeros(0), [], radius, length, np.zeros(0, np.int64),
+                   np.zeros(0, np.int64))
 
     def count(self, kind: int) -> int:
         return int(np.count_nonzero(self.kind == kind))
 
     def to_dicts(self) -> list[dict]:
         """JSON-ready dicts with the SPEC §6 fields: type, id, t, x, y, z, r_over_a, z_over_a,
-        diameter, label, plus vx, vy, vz (m/s) and density (kg/m^3)."""
+        diameter, label, steps (accepted tracer steps), plus vx, vy, vz (m/s), density (kg/m^3)
+        and rejected (rejected tracer steps)."""
         a = self.radius
         r = np.hypot(self.state[:, 0], self.state[:, 1]) / a
         out = []
@@ -53,5 +58,6 @@ class EventBatch:
                 'vx': vx, 'vy': vy, 'vz': vz,
                 'diameter': float(self.diameter[k]), 'density': float(self.density[k]),
                 'label': self.label[k],
+                'steps': int(self.steps[k]), 'rejected': int(self.rejected[k]),
             })
         return out

@@ -18,7 +18,12 @@ class CapacityError(ValueError):
 class ParticleSet:
     """Live particles. `state` (6, capacity): x, y, z (m), vx, vy, vz (m/s); `diameter` (m),
     `density` (kg/m^3), `ids` (uint32, unique per run), `label` (int32 index into `labels`),
-    `t_injected` (s). Only the first `n` columns are live; `view()` returns them."""
+    `t_injected` (s); the tracer's per-particle state: `step` (s, the next step; 0 = not yet
+    started), `error` (the last accepted error norm), `steps` and `rejected` (accepted and
+    rejected steps so far). Only the first `n` columns are live."""
+
+    _PER_PARTICLE = ('diameter', 'density', 'ids', 'label', 't_injected', 'step', 'error',
+                     'steps', 'rejected')
 
     def __init__(self, max_particles: int, capacity: int = 1024):
         self.max_particles = int(max_particles)
@@ -32,15 +37,18 @@ class ParticleSet:
         old = getattr(self, 'state', None)
         n = self.n
         state = np.zeros((6, capacity))
-        diameter, density = np.zeros(capacity), np.zeros(capacity)
-        ids, label = np.zeros(capacity, np.uint32), np.zeros(capacity, np.int32)
-        t_injected = np.zeros(capacity)
+        fresh = {'diameter': np.zeros(capacity), 'density': np.zeros(capacity),
+                 'ids': np.zeros(capacity, np.uint32), 'label': np.zeros(capacity, np.int32),
+                 't_injected': np.zeros(capacity), 'step': np.zeros(capacity),
+                 'error': np.zeros(capacity), 'steps': np.zeros(capacity, np.int64),
+                 'rejected': np.zeros(capacity, np.int64)}
         if old is not None:
             state[:, :n] = self.state[:, :n]
-            diameter[:n], density[:n] = self.diameter[:n], self.density[:n]
-            ids[:n], label[:n], t_injected[:n] = self.ids[:n], self.label[:n], self.t_injected[:n]
-        self.state, self.diameter, self.density = state, diameter, density
-        self.ids, self.label, self.t_injected = ids, label, t_injected
+            for name, arr in fresh.items():
+                arr[:n] = getattr(self, name)[:n]
+        self.state = state
+        for name, arr in fresh.items():
+            setattr(self, name, arr)
 
     def label_id(self, label: str) -> int:
         """Index of `label` in the label table, adding it if new (a full table first forgets
@@ -80,6 +88,8 @@ class ParticleSet:
         self.ids[sl] = ids
         self.label[sl] = self.label_id(label)
         self.t_injected[sl] = t
+        for arr in (self.step, self.error, self.steps, self.rejected):
+            arr[sl] = 0
         self.n += k
         self.next_id += k
         return ids
@@ -89,7 +99,8 @@ class ParticleSet:
         keep = np.flatnonzero(~gone)
         m = len(keep)
         self.state[:, :m] = self.state[:, keep]
-        for arr in (self.diameter, self.density, self.ids, self.label, self.t_injected):
+        for name in self._PER_PARTICLE:
+            arr = getattr(self, name)
             arr[:m] = arr[keep]
         self.n = m
 

@@ -38,6 +38,8 @@ class Simulation:
         self.t = 0.0
         self.particles = ParticleSet(sc['max_particles'])
         self._rng = np.random.default_rng(self.seed)
+        self.accepted_steps = 0  # tracer steps of every particle so far, accepted and rejected
+        self.rejected_steps = 0
         self._configure()
 
     def _configure(self) -> None:
@@ -56,6 +58,7 @@ class Simulation:
         g[stepper.WALL_RADIUS] = p['wall_radius_ratio'] * sc.radius
         g[stepper.MAX_STEP] = p['max_step']
         g[stepper.STEP_FRACTION] = p['step_fraction']
+        g[stepper.TOLERANCE] = p['tolerance']
         g[stepper.FULL_FORCES] = float(p['forces.drag_law'] == 'schiller_naumann' or any(
             p[f'forces.{name}'] for name in ('faxen', 'virtual_mass', 'pressure_gradient',
                                              'saffman')))
@@ -123,16 +126,20 @@ class Simulation:
         return out.T
 
     def advance(self, dt: float) -> EventBatch:
-        """Advance every live particle by dt (s); remove and return those that hit a boundary."""
+        """Advance every live particle by dt (s); remove and return those that hit a boundary.
+        `accepted_steps` and `rejected_steps` grow by the steps this took."""
         ps = self.particles
         n = ps.n
         status = np.zeros(n, np.int8)
         event_t = np.zeros(n)
         event_state = np.zeros((6, n))
         if n:
+            before = int(ps.steps[:n].sum()), int(ps.rejected[:n].sum())
             stepper.advance_kernel(self._kind, self._prm, self._tab, self._g, self._c, ps.state,
-                                   ps.diameter, ps.density, n, float(dt),
-                                   status, event_t, event_state)
+                                   ps.diameter, ps.density, ps.step, ps.error, ps.steps,
+                                   ps.rejected, n, float(dt), status, event_t, event_state)
+            self.accepted_steps += int(ps.steps[:n].sum()) - before[0]
+            self.rejected_steps += int(ps.rejected[:n].sum()) - before[1]
         done = status != stepper.ALIVE
         sc = self.scenario
         if not done.any():
@@ -144,7 +151,8 @@ class Simulation:
             kind=status[idx], ids=ps.ids[idx].copy(), t=self.t + event_t[idx],
             state=event_state[:, idx].T.copy(), diameter=ps.diameter[idx].copy(),
             density=ps.density[idx].copy(),
-            label=[ps.labels[j] for j in ps.label[idx]], radius=sc.radius, length=sc.length)
+            label=[ps.labels[j] for j in ps.label[idx]], radius=sc.radius, length=sc.length,
+            steps=ps.steps[idx].copy(), rejected=ps.rejected[idx].copy())
         ps.remove(done)
         self.t += dt
         return batch
@@ -158,3 +166,4 @@ class Simulation:
         self.particles = ParticleSet(self.scenario['max_particles'])
         self._rng = np.random.default_rng(self.seed)
         self.t = 0.0
+        self.accepted_steps = self.rejected_steps = 0

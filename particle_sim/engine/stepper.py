@@ -11,18 +11,28 @@ exactly through the matrix functions phi_k(hL), which for this upper-triangular 
 
 so a particle of any response time tau_p is stable at any step, the stiff limit v -> u is reached
 exactly, and for lambda h -> 0 the scheme is an ordinary fourth-order Runge–Kutta method (Cox &
-Matthews 2002, J. Comput. Phys. 176). The step of each particle is bounded by `max_step` and by
-`step_fraction / |grad u|` (the local flow time), so every particle takes its own substeps within
-one call; particles are independent (one-way coupling), so the loop runs in parallel and the
-result does not depend on the thread count.
+Matthews 2002, J. Comput. Phys. 176).
+
+Error control (docs/TRACER.md): the embedded solution replaces the fourth stage N4 in the final
+combination by N5 = N at the step's result (first same as last: that gas sample is the next
+step's first), a third-order exponential method, so the error estimate is
+(h^2 (4 phi_4 - phi_3), h (4 phi_3 - phi_2)) (N4 - N5) in (x, v) at no extra gas sample. Its
+norm, the largest of |dx| / a and |dv| / U over the components, divided by `tolerance`, drives
+a PI controller per particle (h_new = h 0.9 err^-0.175 err_prev^0.1, bounded to [0.2, 5] h);
+a step with err > 1 is rejected and retried shorter. Each particle keeps its step across calls
+and counts its accepted and rejected steps. `max_step` caps the step; `step_fraction` > 0 adds
+the old flow-time bound step_fraction / |grad u| (off by default). Particles are independent
+(one-way coupling), so the loop runs in parallel and the result does not depend on the thread
+count.
 
 Boundary crossings (wall r = r_wall = wall_radius_ratio a, less D/2 for surface contact;
 headwall z = 0; exit z = L) are located inside the step where they occur: the step length to
 the crossing is found by regula falsi on the boundary function, re-integrating from the step's
 start, so an event's position carries the integrator's accuracy rather than the step's. A step
 whose result is not finite, or whose crossing cannot be put on the boundary (a step far too
-large, carrying the stages out of the chamber), is halved and retried; a particle that still
-fails, or starts with a non-finite state or a non-positive size or density, leaves as INVALID.
+large, carrying the stages out of the chamber), is rejected and retried at a quarter; a particle
+rejected `MAX_REJECTIONS` times in a row, or starting with a non-finite state or a non-positive
+size or density, leaves as INVALID.
 
 The gas is read from `profile_table` (the exact profiles, interpolated to ~1e-12).
 
@@ -40,11 +50,8 @@ from ..flows.axisymmetric import cartesian_sample, cartesian_velocity
 from ..flows.bidirectional_vortex import bv_profile
 from ..flows.solid_rocket_motor import srm_profile
 from ..physics.forces import (
-    GRAVITY,
-    GX,
-    GY,
-    GZ,
     drag_rate,
+    drag_slope,
     other_acceleration,
     particle_coefficients,
 )
@@ -56,10 +63,12 @@ KIND_BV, KIND_SRM = 0, 1
 _INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np.float64)
 
 # Layout of the geometry/step array `g`.
-RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES, WALL_RADIUS = \
-    range(8)
-N_GEOMETRY = 8
-MAX_HALVINGS = 40  # a step is halved at most this often before the particle is INVALID
+(RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES, WALL_RADIUS,
+ TOLERANCE) = range(9)
+N_GEOMETRY = 9
+MAX_REJECTIONS = 60  # rejected steps in a row before the particle is INVALID
+# PI step-size controller (Gustafsson): exponents 0.7/k and 0.4/k for an error of order k = 4.
+SAFETY, ALPHA, BETA, MIN_FACTOR, MAX_FACTOR = 0.9, 0.175, 0.1, 0.2, 5.0
 
 
 @njit(cache=True)
@@ -119,115 +128,118 @@ def _phi(z):
 
 
 @njit(cache=True)
-def _sample(kind, prm, tab, g, x, y, z):
-    """The gas at a point as the remainder needs it: the full sample (u, G, lap u) when a force
-    or the step bound needs the gradient, else the velocity with zeros."""
-    if g[FULL_FORCES] != 0.0 or g[STEP_FRACTION] > 0.0:
-        return flow_sample(kind, prm, tab, g, x, y, z)
-    ux, uy, uz = flow_velocity(kind, prm, tab, g, x, y, z)
-    return (ux, uy, uz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+def _acceleration(smp, coef, c, wx, wy, wz):
+    """dv/dt (m/s^2) of every force at the gas sample `smp` for the slip w = u - v (m/s)."""
+    lam = drag_rate(coef, c, wx, wy, wz)
+    ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
+    return lam * wx + ax, lam * wy + ay, lam * wz + az
 
 
 @njit(cache=True)
-def _remainder_at(smp, g, coef, c, lam, blend, vx, vy, vz):
-    """N of the module docstring (m/s^2) for the gas sample `smp` at the particle. The
-    slip-dependent terms (drag factor, Saffman) see the slip blend * (u - v) + (1 - blend) * w_eq,
-    w_eq the asymptotic equilibrium slip of a stiff particle (see `etd_step`)."""
-    ux, uy, uz = smp[0], smp[1], smp[2]
-    if g[FULL_FORCES] == 0.0:  # Stokes drag and gravity only: nothing depends on the slip
-        k = coef[4] * c[GRAVITY]
-        return lam * ux + k * c[GX], lam * uy + k * c[GY], lam * uz + k * c[GZ]
-    wx, wy, wz = ux - vx, uy - vy, uz - vz
-    mx, my, mz = _slip_seen(smp, g, coef, c, lam, blend, vx, vy, vz)
-    ax, ay, az = other_acceleration(coef, c, smp, mx, my, mz)
-    dl = drag_rate(coef, c, mx, my, mz) - lam
-    return lam * ux + dl * wx + ax, lam * uy + dl * wy + ay, lam * uz + dl * wz + az
+def _derivative(smp, coef, c, lam, wx, wy, wz):
+    """N = (N_x, N_w) of the module docstring at the gas sample `smp` and slip w (m/s): N_x = u
+    (m/s) and N_w = (lam - lambda(w)) w + G (u - w) - a(w) (m/s^2)."""
+    vx, vy, vz = smp[0] - wx, smp[1] - wy, smp[2] - wz
+    ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
+    dl = lam - drag_rate(coef, c, wx, wy, wz)
+    return (smp[0], smp[1], smp[2],
+            dl * wx + smp[3] * vx + smp[4] * vy + smp[5] * vz - ax,
+            dl * wy + smp[6] * vx + smp[7] * vy + smp[8] * vz - ay,
+            dl * wz + smp[9] * vx + smp[10] * vy + smp[11] * vz - az)
 
 
 @njit(cache=True)
-def _slip_seen(smp, g, coef, c, lam, blend, vx, vy, vz):
-    """The slip (m/s) the slip-dependent terms see: blend * (u - v) + (1 - blend) * w_eq."""
-    wx, wy, wz = smp[0] - vx, smp[1] - vy, smp[2] - vz
-    if blend >= 1.0:
-        return wx, wy, wz
-    ux, uy, uz = smp[0], smp[1], smp[2]
-    k_fluid = 1.0 - coef[3]
-    k_grav = coef[4] * c[GRAVITY]
-    ex = (k_fluid * (smp[3] * ux + smp[4] * uy + smp[5] * uz) - coef[2] * smp[12]
-          - k_grav * c[GX]) / lam
-    ey = (k_fluid * (smp[6] * ux + smp[7] * uy + smp[8] * uz) - coef[2] * smp[13]
-          - k_grav * c[GY]) / lam
-    ez = (k_fluid * (smp[9] * ux + smp[10] * uy + smp[11] * uz) - coef[2] * smp[14]
-          - k_grav * c[GZ]) / lam
-    return (blend * wx + (1.0 - blend) * ex, blend * wy + (1.0 - blend) * ey,
-            blend * wz + (1.0 - blend) * ez)
+def _stage(kind, prm, tab, g, coef, c, lam, x, y, z, wx, wy, wz):
+    """_derivative at the stage (x, w): the gas sampled at x."""
+    return _derivative(flow_sample(kind, prm, tab, g, x, y, z), coef, c, lam, wx, wy, wz)
 
 
 @njit(cache=True)
-def _blend(lam, h):
-    """1 / (1 + (lam h / 2)^8): 1 for a non-stiff particle, 0 for a stiff one."""
-    q2 = 0.25 * (lam * h) ** 2
-    q4 = q2 * q2
-    return 1.0 / (1.0 + q4 * q4)
+def _combine(x, w, cx, cw, k, f):
+    """One component of a stage: (x + cx w, cw w) plus the weights k = (a_x, beta, a_w) of
+    the derivative f = (N_x, N_w)."""
+    return x + cx * w + k[0] * f[0] + k[1] * f[1], cw * w + k[2] * f[1]
 
 
 @njit(cache=True)
-def _remainder(kind, prm, tab, g, coef, c, lam, blend, x, y, z, vx, vy, vz):
-    """N at the state (x, v): the gas sampled at x."""
-    if g[FULL_FORCES] == 0.0:  # as _remainder_at, without building a full sample
-        ux, uy, uz = flow_velocity(kind, prm, tab, g, x, y, z)
-        k = coef[4] * c[GRAVITY]
-        return lam * ux + k * c[GX], lam * uy + k * c[GY], lam * uz + k * c[GZ]
-    return _remainder_at(flow_sample(kind, prm, tab, g, x, y, z), g, coef, c, lam, blend,
-                         vx, vy, vz)
+def etd_step(kind, prm, tab, g, coef, c, lam, h, f1, x, y, z, wx, wy, wz):
+    """One step of length h (s) of the stiff-order-4 exponential Runge–Kutta method of
+    Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19) from position x (m) and slip
+    w (m/s), where N is f1 (`_derivative` with the drag rate lam, 1/s, frozen for the step).
 
-
-@njit(cache=True)
-def etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, x, y, z, vx, vy, vz):
-    """One ETDRK4 step of length h (s) from (x, v), where the gas sample is `smp0`; lam (1/s)
-    is the drag rate there.
-
-    The explicit slip-dependent terms (the drag-factor correction (lambda(u - v) - lam)(u - v)
-    and Saffman lift) are fourth-order accurate when lam h is small. For a stiff particle
-    (lam h >> 1) the stage slips are not accurate to the O(1/lam) equilibrium slip, and these
-    terms (the Schiller–Naumann factor is not smooth at zero slip) then drive the slip to a wrong
-    value. They are therefore evaluated at the slip blend * (u - v) + (1 - blend) * w_eq,
-    blend = 1 / (1 + (lam h / 2)^8), where w_eq = (Du/Dt - a_other) / lam is the equilibrium
-    slip of a stiff particle at the stage's position (first order in 1/lam).
+    Each coefficient a_ij(hL), b_j(hL) is a combination of phi_k(c hL), and for the block
+    L = [[0, -1], [0, -lam]] phi_k(c hL) = [[1/k!, -c h phi_{k+1}(c z)], [0, phi_k(c z)]],
+    z = -lam h: the weights below are (h a_x, h beta, h a_w) of N_x and N_w in the position and
+    slip of each stage. Returns the new (x, w) and, for the error estimate, the fourth stage's N
+    (the stage at t + h) and its weights in the result.
     """
-    blend = _blend(lam, h)
-    e2, a1, a2, _, _ = _phi(-0.5 * lam * h)
-    e1, p1, p2, p3, p4 = _phi(-lam * h)
+    e2, q1, q2, q3, q4 = _phi(-0.5 * lam * h)  # phi_k(c z), c = 1/2
+    e1, p1, p2, p3, p4 = _phi(-lam * h)  # phi_k(z)
     hh = 0.5 * h
-    cx, cv = hh * hh * a2, hh * a1  # half-step weights of N in x and v
-    n1x, n1y, n1z = _remainder_at(smp0, g, coef, c, lam, blend, vx, vy, vz)
-    bx, by, bz = x + hh * a1 * vx, y + hh * a1 * vy, z + hh * a1 * vz
-    xa, ya, za = bx + cx * n1x, by + cx * n1y, bz + cx * n1z
-    vax, vay, vaz = e2 * vx + cv * n1x, e2 * vy + cv * n1y, e2 * vz + cv * n1z
-    n2x, n2y, n2z = _remainder(kind, prm, tab, g, coef, c, lam, blend, xa, ya, za, vax, vay, vaz)
-    n3x, n3y, n3z = _remainder(kind, prm, tab, g, coef, c, lam, blend,
-                               bx + cx * n2x, by + cx * n2y, bz + cx * n2z,
-                               e2 * vx + cv * n2x, e2 * vy + cv * n2y, e2 * vz + cv * n2z)
-    mx, my, mz = 2.0 * n3x - n1x, 2.0 * n3y - n1y, 2.0 * n3z - n1z
-    n4x, n4y, n4z = _remainder(kind, prm, tab, g, coef, c, lam, blend,
-                               xa + hh * a1 * vax + cx * mx, ya + hh * a1 * vay + cx * my,
-                               za + hh * a1 * vaz + cx * mz,
-                               e2 * vax + cv * mx, e2 * vay + cv * my, e2 * vaz + cv * mz)
-    w1x, w23x, w4x = p2 - 3.0 * p3 + 4.0 * p4, 2.0 * (p3 - 2.0 * p4), 4.0 * p4 - p3
-    w1v, w23v, w4v = p1 - 3.0 * p2 + 4.0 * p3, 2.0 * (p2 - 2.0 * p3), 4.0 * p3 - p2
-    hx = h * h
-    return (x + h * p1 * vx + hx * (w1x * n1x + w23x * (n2x + n3x) + w4x * n4x),
-            y + h * p1 * vy + hx * (w1x * n1y + w23x * (n2y + n3y) + w4x * n4y),
-            z + h * p1 * vz + hx * (w1x * n1z + w23x * (n2z + n3z) + w4x * n4z),
-            e1 * vx + h * (w1v * n1x + w23v * (n2x + n3x) + w4v * n4x),
-            e1 * vy + h * (w1v * n1y + w23v * (n2y + n3y) + w4v * n4y),
-            e1 * vz + h * (w1v * n1z + w23v * (n2z + n3z) + w4v * n4z))
+    h4 = 0.25 * h
+    cx2, cx1 = -hh * q1, -h * p1  # the -w coupling of exp(c hL) in the position row
+    k21 = (hh, -h * h4 * q2, hh * q1)
+    k31 = (0.0, h * (-h4 * q2 + hh * q3), h * (0.5 * q1 - q2))
+    k32 = (hh, -h * hh * q3, h * q2)
+    k41 = (0.0, h * h * (2.0 * p3 - p2), h * (p1 - 2.0 * p2))
+    k42 = (hh, -h * h * p3, h * p2)
+    w52 = 0.5 * q2 - p3 + 0.25 * p2 - 0.5 * q3
+    b52 = -h4 * q3 + h * p4 - h4 * p3 + h4 * q4
+    w54, b54 = 0.25 * q2 - w52, -0.125 * h * q3 - b52
+    k51 = (h4, h * (-h4 * q2 - 2.0 * b52 - b54), h * (0.5 * q1 - 2.0 * w52 - w54))
+    k52 = (0.125 * h, h * b52, h * w52)
+    k54 = (0.0, h * b54, h * w54)
+    kb1 = (h / 6.0, h * h * (3.0 * p3 - p2 - 4.0 * p4), h * (p1 - 3.0 * p2 + 4.0 * p3))
+    kb4 = (h / 6.0, h * h * (p3 - 4.0 * p4), h * (4.0 * p3 - p2))
+    kb5 = (h * 2.0 / 3.0, h * h * (8.0 * p4 - 4.0 * p3), h * (4.0 * p2 - 8.0 * p3))
+    f = f1
+    x2, w2x = _combine(x, wx, cx2, e2, k21, (f[0], f[3]))
+    y2, w2y = _combine(y, wy, cx2, e2, k21, (f[1], f[4]))
+    z2, w2z = _combine(z, wz, cx2, e2, k21, (f[2], f[5]))
+    f2 = _stage(kind, prm, tab, g, coef, c, lam, x2, y2, z2, w2x, w2y, w2z)
+    x3, w3x = _combine(x, wx, cx2, e2, k31, (f[0], f[3]))
+    y3, w3y = _combine(y, wy, cx2, e2, k31, (f[1], f[4]))
+    z3, w3z = _combine(z, wz, cx2, e2, k31, (f[2], f[5]))
+    x3, w3x = _combine(x3, w3x, 0.0, 1.0, k32, (f2[0], f2[3]))
+    y3, w3y = _combine(y3, w3y, 0.0, 1.0, k32, (f2[1], f2[4]))
+    z3, w3z = _combine(z3, w3z, 0.0, 1.0, k32, (f2[2], f2[5]))
+    f3 = _stage(kind, prm, tab, g, coef, c, lam, x3, y3, z3, w3x, w3y, w3z)
+    s23 = (f2[0] + f3[0], f2[1] + f3[1], f2[2] + f3[2], f2[3] + f3[3], f2[4] + f3[4],
+           f2[5] + f3[5])
+    x4, w4x = _combine(x, wx, cx1, e1, k41, (f[0], f[3]))
+    y4, w4y = _combine(y, wy, cx1, e1, k41, (f[1], f[4]))
+    z4, w4z = _combine(z, wz, cx1, e1, k41, (f[2], f[5]))
+    x4, w4x = _combine(x4, w4x, 0.0, 1.0, k42, (s23[0], s23[3]))
+    y4, w4y = _combine(y4, w4y, 0.0, 1.0, k42, (s23[1], s23[4]))
+    z4, w4z = _combine(z4, w4z, 0.0, 1.0, k42, (s23[2], s23[5]))
+    f4 = _stage(kind, prm, tab, g, coef, c, lam, x4, y4, z4, w4x, w4y, w4z)
+    x5, w5x = _combine(x, wx, cx2, e2, k51, (f[0], f[3]))
+    y5, w5y = _combine(y, wy, cx2, e2, k51, (f[1], f[4]))
+    z5, w5z = _combine(z, wz, cx2, e2, k51, (f[2], f[5]))
+    x5, w5x = _combine(x5, w5x, 0.0, 1.0, k52, (s23[0], s23[3]))
+    y5, w5y = _combine(y5, w5y, 0.0, 1.0, k52, (s23[1], s23[4]))
+    z5, w5z = _combine(z5, w5z, 0.0, 1.0, k52, (s23[2], s23[5]))
+    x5, w5x = _combine(x5, w5x, 0.0, 1.0, k54, (f4[0], f4[3]))
+    y5, w5y = _combine(y5, w5y, 0.0, 1.0, k54, (f4[1], f4[4]))
+    z5, w5z = _combine(z5, w5z, 0.0, 1.0, k54, (f4[2], f4[5]))
+    f5 = _stage(kind, prm, tab, g, coef, c, lam, x5, y5, z5, w5x, w5y, w5z)
+    xn, wnx = _combine(x, wx, cx1, e1, kb1, (f[0], f[3]))
+    yn, wny = _combine(y, wy, cx1, e1, kb1, (f[1], f[4]))
+    zn, wnz = _combine(z, wz, cx1, e1, kb1, (f[2], f[5]))
+    xn, wnx = _combine(xn, wnx, 0.0, 1.0, kb4, (f4[0], f4[3]))
+    yn, wny = _combine(yn, wny, 0.0, 1.0, kb4, (f4[1], f4[4]))
+    zn, wnz = _combine(zn, wnz, 0.0, 1.0, kb4, (f4[2], f4[5]))
+    xn, wnx = _combine(xn, wnx, 0.0, 1.0, kb5, (f5[0], f5[3]))
+    yn, wny = _combine(yn, wny, 0.0, 1.0, kb5, (f5[1], f5[4]))
+    zn, wnz = _combine(zn, wnz, 0.0, 1.0, kb5, (f5[2], f5[5]))
+    return (xn, yn, zn, wnx, wny, wnz), f4, kb4
 
 
 @njit(cache=True)
-def _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s):
-    """etd_step from the state s (x, y, z, vx, vy, vz) with its gas sample smp0."""
-    return etd_step(kind, prm, tab, g, coef, c, lam, h, smp0, s[0], s[1], s[2], s[3], s[4], s[5])
+def _step_from(kind, prm, tab, g, coef, c, lam, h, f1, s):
+    """The (x, w) after etd_step of length h from s = (x, w)."""
+    return etd_step(kind, prm, tab, g, coef, c, lam, h, f1,
+                    s[0], s[1], s[2], s[3], s[4], s[5])[0]
 
 
 @njit(cache=True)
@@ -253,11 +265,11 @@ def _crossed(x, y, z, r_wall, length):
 
 
 @njit(cache=True)
-def _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s0, which, r_wall, length):
+def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, length):
     """Step length in (0, h] to the crossing of boundary `which` (regula falsi, Illinois)."""
     lo, hi = 0.0, h
     f_lo = _boundary(which, s0[0], s0[1], s0[2], r_wall, length)
-    e = _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s0)
+    e = _step_from(kind, prm, tab, g, coef, c, lam, h, f1, s0)
     f_hi = _boundary(which, e[0], e[1], e[2], r_wall, length)
     side = 0
     for _ in range(60):
@@ -266,7 +278,7 @@ def _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s0, which, r_wall, length)
         mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
         if not (lo < mid < hi):
             mid = 0.5 * (lo + hi)
-        e = _step_from(kind, prm, tab, g, coef, c, lam, mid, smp0, s0)
+        e = _step_from(kind, prm, tab, g, coef, c, lam, mid, f1, s0)
         f_mid = _boundary(which, e[0], e[1], e[2], r_wall, length)
         if f_mid >= 0.0:
             hi, f_hi = mid, f_mid
@@ -284,9 +296,10 @@ def _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s0, which, r_wall, length)
 
 
 @njit(cache=True)
-def _step_length(g, smp, remaining):
-    """The step (s): max_step, the time left, and step_fraction / |grad u| at the sample."""
-    h = min(g[MAX_STEP], remaining)
+def _step_bound(g, smp):
+    """The largest step (s) allowed before error control: max_step, and step_fraction /
+    |grad u| at the sample when step_fraction > 0."""
+    h = g[MAX_STEP]
     if g[STEP_FRACTION] > 0.0:
         norm2 = 0.0
         for k in range(3, 12):
@@ -297,59 +310,131 @@ def _step_length(g, smp, remaining):
 
 
 @njit(cache=True)
-def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt,
-                 status, event_t, event_state):
-    s = (state[0, i], state[1, i], state[2, i], state[3, i], state[4, i], state[5, i])
+def _initial_step(g, smp):
+    """A first step (s) for a new particle: tolerance^(1/4) / (2 |grad u|) at its position, or
+    a / U if the flow is slower there (the controller corrects it within a step or two)."""
+    norm2 = 0.0
+    for k in range(3, 12):
+        norm2 += smp[k] * smp[k]
+    flow_rate = max(math.sqrt(norm2), g[VELOCITY] / g[RADIUS])
+    if not flow_rate > 0.0:  # still gas
+        return g[MAX_STEP]
+    return 0.5 * math.sqrt(math.sqrt(g[TOLERANCE])) / flow_rate
+
+
+@njit(cache=True)
+def _error_norm(g, lam, f4, f5, kb4):
+    """The step's error estimate over the tolerance (docs/TRACER.md): b_4(hL) (N4 - N5), the
+    difference of the method and its embedded third-order twin; position by a, slip by
+    max(U, lam a) (a slip error fades within 1 / lam)."""
+    dx = dw = 0.0
+    for k in range(3):
+        dnx, dnw = f4[k] - f5[k], f4[k + 3] - f5[k + 3]
+        dx = max(dx, abs(kb4[0] * dnx + kb4[1] * dnw))
+        dw = max(dw, abs(kb4[2] * dnw))
+    a = g[RADIUS]
+    speed = max(g[VELOCITY], lam * a)
+    if not speed > 0.0:  # still gas and no drag
+        speed = 1.0
+    return max(dx / a, dw / speed) / g[TOLERANCE]
+
+
+@njit(cache=True)
+def _controller_factor(err, err_prev):
+    """PI step-size factor from this step's and the last accepted step's error norms."""
+    if err <= 0.0:
+        return MAX_FACTOR
+    f = SAFETY * math.exp(BETA * math.log(err_prev) - ALPHA * math.log(err))
+    return min(MAX_FACTOR, max(MIN_FACTOR, f))
+
+
+@njit(cache=True)
+def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, error,
+                 steps, rejected, status, event_t, event_state):
+    sv = (state[0, i], state[1, i], state[2, i], state[3, i], state[4, i], state[5, i])
     sound = 0.0 < diameter < math.inf and 0.0 < density < math.inf
     for k in range(6):
-        sound = sound and math.isfinite(s[k])
+        sound = sound and math.isfinite(sv[k])
     if not sound:  # a state or property the physics cannot take: removed before any step
-        _finish(i, INVALID, 0.0, s, status, event_t, event_state)
+        _finish(i, INVALID, 0.0, sv, status, event_t, event_state)
         return
     coef = particle_coefficients(diameter, density, c)
     r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
     length = g[LENGTH]
+    smp0 = flow_sample(kind, prm, tab, g, sv[0], sv[1], sv[2])
+    s = (sv[0], sv[1], sv[2], smp0[0] - sv[3], smp0[1] - sv[4], smp0[2] - sv[5])  # (x, w)
+    h = step[i] if step[i] > 0.0 else _initial_step(g, smp0)
+    err_prev = error[i] if error[i] > 0.0 else 1.0
     t = 0.0
     while dt - t > 1e-14 * dt:
-        smp0 = _sample(kind, prm, tab, g, s[0], s[1], s[2])
-        h = _step_length(g, smp0, dt - t)
-        lam = drag_rate(coef, c, smp0[0] - s[3], smp0[1] - s[4], smp0[2] - s[5])
-        # A step too large for this particle can send its stages far out of the chamber, where
-        # the flow is not defined: halve it until the result is finite and any crossing it
-        # makes is located on the boundary.
-        halvings = 0
-        while True:
-            e = _step_from(kind, prm, tab, g, coef, c, lam, h, smp0, s)
-            ok = _finite(e)
-            which = ALIVE
-            best = h
-            if ok:
+        h = min(h, _step_bound(g, smp0))
+        lam = drag_slope(coef, c, s[3], s[4], s[5])
+        f1 = _derivative(smp0, coef, c, lam, s[3], s[4], s[5])
+        misses = 0
+        smp1 = smp0
+        while True:  # until a step is accepted: finite, within the tolerance, any crossing located
+            h_try = min(h, dt - t)
+            e, f4, kb4 = etd_step(kind, prm, tab, g, coef, c, lam, h_try, f1,
+                                  s[0], s[1], s[2], s[3], s[4], s[5])
+            err = math.inf
+            if _finite(e):
+                smp1 = flow_sample(kind, prm, tab, g, e[0], e[1], e[2])
+                err = _error_norm(g, lam, f4, _derivative(smp1, coef, c, lam, e[3], e[4], e[5]),
+                                  kb4)
+            which, best = ALIVE, h_try
+            if err <= 1.0:
                 which = _crossed(e[0], e[1], e[2], r_wall, length)
-            if ok and which != ALIVE:
-                for b in (WALL, HEADWALL, EXIT):  # the earliest boundary crossed in the step
-                    if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
-                        hb = _locate(kind, prm, tab, g, coef, c, lam, h, smp0, s, b, r_wall,
-                                     length)
-                        if hb <= best:
-                            best, which = hb, b
-                e = _step_from(kind, prm, tab, g, coef, c, lam, best, smp0, s)
-                scale = r_wall * r_wall if which == WALL else length
-                ok = _finite(e) and abs(_boundary(which, e[0], e[1], e[2], r_wall,
-                                                  length)) <= 1e-9 * scale
-            if ok or halvings == MAX_HALVINGS:
-                break
-            h *= 0.5
-            halvings += 1
-        if not ok:
-            _finish(i, INVALID, t, s, status, event_t, event_state)
-            return
+                if which == ALIVE:
+                    break
+                best, which, e, smp1 = _first_crossing(kind, prm, tab, g, coef, c, lam, h_try,
+                                                       f1, s, e, r_wall, length)
+                if which != INVALID:
+                    break
+            misses += 1
+            rejected[i] += 1
+            if misses == MAX_REJECTIONS:
+                _finish(i, INVALID, t, sv, status, event_t, event_state)
+                step[i] = h
+                return
+            # a result not finite, or a crossing off the boundary, comes from stages far
+            # outside the flow and says nothing of the error: a quarter of the step
+            h = h_try * (0.25 if err == math.inf or which == INVALID else
+                         max(MIN_FACTOR, SAFETY * math.exp(-0.25 * math.log(err))))
+        steps[i] += 1
+        sv = (e[0], e[1], e[2], smp1[0] - e[3], smp1[1] - e[4], smp1[2] - e[5])
         if which != ALIVE:
-            _finish(i, which, t + best, e, status, event_t, event_state)
+            step[i] = h
+            _finish(i, which, t + best, sv, status, event_t, event_state)
             return
-        s = e
-        t += h
+        t += h_try
+        s, smp0 = e, smp1
+        if h_try == h:  # a step cut short by the call's end keeps the controller's proposal
+            h = h_try * (_controller_factor(err, err_prev) if misses == 0 else
+                         min(1.0, _controller_factor(err, err_prev)))
+            err_prev = max(err, 1e-4)
     for k in range(6):
-        state[k, i] = s[k]
+        state[k, i] = sv[k]
+    step[i] = h
+    error[i] = err_prev
+
+
+@njit(cache=True)
+def _first_crossing(kind, prm, tab, g, coef, c, lam, h, f1, s, e, r_wall, length):
+    """The earliest boundary crossed by the step of length h from s to e (both (x, w)): (step
+    length to it (s), its code, the (x, w) on it and the gas sample there), or code INVALID if
+    it cannot be put on the boundary."""
+    best, which = h, ALIVE
+    for b in (WALL, HEADWALL, EXIT):
+        if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
+            hb = _locate(kind, prm, tab, g, coef, c, lam, h, f1, s, b, r_wall, length)
+            if hb <= best:
+                best, which = hb, b
+    on = _step_from(kind, prm, tab, g, coef, c, lam, best, f1, s)
+    scale = r_wall * r_wall if which == WALL else length
+    if not (_finite(on) and abs(_boundary(which, on[0], on[1], on[2], r_wall, length))
+            <= 1e-9 * scale):
+        which = INVALID
+    return best, which, on, flow_sample(kind, prm, tab, g, on[0], on[1], on[2])
 
 
 @njit(cache=True)
@@ -362,7 +447,7 @@ def _finite(e):
 
 @njit(cache=True)
 def _finish(i, which, t, e, status, event_t, event_state):
-    """Record particle i's event: status code, time offset t (s), state e."""
+    """Record particle i's event: status code, time offset t (s), state e (x, v)."""
     status[i] = which
     event_t[i] = t
     for k in range(6):
@@ -370,14 +455,16 @@ def _finish(i, which, t, e, status, event_t, event_state):
 
 
 @njit(parallel=True, cache=True)
-def advance_kernel(kind, prm, tab, g, c, state, diameter, density, n, dt,
-                   status, event_t, event_state):
+def advance_kernel(kind, prm, tab, g, c, state, diameter, density, step, error, steps,
+                   rejected, n, dt, status, event_t, event_state):
     """Advance particles [0, n) by dt seconds; finished ones get a status and event data
-    (time offset from the call's start, s; state at the event)."""
+    (time offset from the call's start, s; state at the event). Per particle, `step` (s; 0 =
+    not started) and `error` carry the controller's state across calls; `steps` and `rejected`
+    count its accepted and rejected steps."""
     for i in prange(n):
         status[i] = ALIVE
-        _advance_one(kind, prm, tab, g, c, state, i, diameter[i], density[i], dt,
-                     status, event_t, event_state)
+        _advance_one(kind, prm, tab, g, c, state, i, diameter[i], density[i], dt, step, error,
+                     steps, rejected, status, event_t, event_state)
 
 
 @njit(parallel=True, cache=True)
@@ -393,6 +480,6 @@ def acceleration_kernel(kind, prm, tab, g, c, state, diameter, density, out):
     """dv/dt (m/s^2) of every force at particle states (6, n), into out (3, n)."""
     for i in prange(state.shape[1]):
         coef = particle_coefficients(diameter[i], density[i], c)
-        out[0, i], out[1, i], out[2, i] = _remainder(
-            kind, prm, tab, g, coef, c, 0.0, 1.0, state[0, i], state[1, i], state[2, i],
-            state[3, i], state[4, i], state[5, i])
+        smp = flow_sample(kind, prm, tab, g, state[0, i], state[1, i], state[2, i])
+        out[0, i], out[1, i], out[2, i] = _acceleration(
+            smp, coef, c, smp[0] - state[3, i], smp[1] - state[4, i], smp[2] - state[5, i])

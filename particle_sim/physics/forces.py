@@ -85,6 +85,14 @@ def drag_rate(coef, c, wx, wy, wz):
 
 
 @njit(cache=True)
+def drag_slope(coef, c, wx, wy, wz):
+    """d(f |w|)/d|w| / tau_eff (1/s): the drag deceleration's rate of change with the slip speed,
+    f / tau_eff (Stokes) or (1 + 1.687 * 0.15 Re^0.687) / tau_eff (Schiller-Naumann)."""
+    lam = drag_rate(coef, c, wx, wy, wz)
+    return lam + 0.687 * (lam - coef[0])
+
+
+@njit(cache=True)
 def other_acceleration(coef, c, sample, wx, wy, wz):
     """Acceleration (m/s^2) of every force except drag; `sample` = (u, G row-major, lap u) SI,
     (wx, wy, wz) = u - v."""

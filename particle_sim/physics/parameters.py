@@ -76,10 +76,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _p('wall_radius_ratio', 1.0, 'r_wall / a: the radius counted as reaching the wall (the BV '
        'no-slip layer stops heavy particles just short of r = a; the studies use 0.99)', '',
        0.5, 1.0),
-    _p('max_step', 1.0e-4, 'largest integration step of a particle', 's', 1e-9, 1.0,
+    _p('tolerance', 1.0e-6, 'per-step error bound of the tracer, nondimensional: positions by '
+       'a, velocities by the chamber velocity scale (U or U_w)', '', 1e-13, 1e-1, runtime=True),
+    _p('max_step', 1.0e-4, 'cap on a particle\'s integration step', 's', 1e-9, 1.0,
        runtime=True),
-    _p('step_fraction', 0.05, 'step bound as a fraction of the local flow time 1/|grad u| '
-       '(0 = no bound)', '', 0.0, 1.0, runtime=True),
+    _p('step_fraction', 0.0, 'optional extra step bound as a fraction of the local flow time '
+       '1/|grad u| (0 = none: the error control sets the step)', '', 0.0, 1.0, runtime=True),
     _p('publish_rate', 30.0, 'tick and PointCloud2 publication rate', 'Hz', 0.1, 1000.0,
        runtime=True),
     _p('real_time_factor', 1.0, 'simulated seconds per wall-clock second', '', 1e-9, 1e3,

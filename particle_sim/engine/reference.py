@@ -1,0 +1,99 @@
+"""Independent reference trajectories: scipy's Radau IIA (implicit, order 5) on the particle ODE.
+
+The oracle for the tracer's accuracy claims. It shares nothing with the tracer's integrator: the
+right-hand side is x' = v, v' = drag_rate (u - v) + other_acceleration (`physics.forces`, thesis
+ch. 2) with the gas from the exact flow profiles (`flows`, not the tracer's table), integrated by
+`scipy.integrate.solve_ivp(method='Radau')` with the boundaries as terminal events. It is slow
+(one Python call per evaluation): a few particles at a time, in tests and benchmarks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_ivp
+
+from ..flows.axisymmetric import cartesian_sample
+from ..flows.bidirectional_vortex import bv_profile
+from ..flows.solid_rocket_motor import srm_profile
+from ..physics.forces import drag_rate, other_acceleration, particle_coefficients
+from . import stepper
+from .events import EVENT_TYPES
+
+
+@njit(cache=True)
+def _derivative(kind, prm, g, coef, c, y):
+    """(x', v') (m/s, m/s^2) at y = (x, v) SI, the gas from the exact profiles."""
+    a = g[stepper.RADIUS]
+    xs, ys, zs = y[0] / a, y[1] / a, y[2] / a
+    s = xs * xs + ys * ys
+    prof = bv_profile(s, prm) if kind == stepper.KIND_BV else srm_profile(s, prm)
+    nd = cartesian_sample(xs, ys, zs, prof)
+    u = g[stepper.VELOCITY]
+    smp = np.empty(15)
+    for k in range(15):
+        smp[k] = nd[k] * (u if k < 3 else u / a if k < 12 else u / (a * a))
+    wx, wy, wz = smp[0] - y[3], smp[1] - y[4], smp[2] - y[5]
+    lam = drag_rate(coef, c, wx, wy, wz)
+    ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
+    out = np.empty(6)
+    out[0], out[1], out[2] = y[3], y[4], y[5]
+    out[3], out[4], out[5] = lam * wx + ax, lam * wy + ay, lam * wz + az
+    return out
+
+
+@dataclass
+class ReferenceTrajectory:
+    """A Radau solution: `t` (s) and `state` (k, 6) SI at the requested times (those before the
+    fate), the `fate` ('alive' or an event type), its time `t_fate` (s) and `state_fate` (6,),
+    and solve_ivp's evaluation count `nfev`."""
+
+    t: np.ndarray
+    state: np.ndarray
+    fate: str
+    t_fate: float
+    state_fate: np.ndarray
+    nfev: int
+
+
+def reference_trajectory(sim, position, velocity, diameter: float, density: float,
+                         t_end: float, times=None, rtol: float = 1e-11) -> ReferenceTrajectory:
+    """Integrate one particle of `sim`'s scenario (position m, velocity m/s, diameter m,
+    density kg/m^3) from 0 to t_end (s) or its fate. Error weights: positions by `rtol` a,
+    velocities by `rtol` U (plus `rtol` relative), the tracer's scales."""
+    g, c = sim._g, sim._c
+    kind, prm = sim._kind, sim._prm
+    coef = np.array(particle_coefficients(float(diameter), float(density), c))
+    a, length = g[stepper.RADIUS], g[stepper.LENGTH]
+    r_wall = g[stepper.WALL_RADIUS] - g[stepper.SURFACE_CONTACT] * 0.5 * diameter
+
+    def rhs(_t, y):
+        return _derivative(kind, prm, g, coef, c, y)
+
+    def wall(_t, y):
+        return (y[0] * y[0] + y[1] * y[1]) / (r_wall * r_wall) - 1.0
+
+    def headwall(_t, y):
+        return -y[2] / a
+
+    def exit_plane(_t, y):
+        return (y[2] - length) / a
+
+    events = (wall, headwall, exit_plane)
+    for ev in events:
+        ev.terminal, ev.direction = True, 1.0
+    y0 = np.concatenate([np.asarray(position, float), np.asarray(velocity, float)])
+    scale = np.array([a, a, a] + [max(g[stepper.VELOCITY], 1e-12)] * 3)
+    sol = solve_ivp(rhs, (0.0, t_end), y0, method='Radau', rtol=rtol, atol=rtol * scale,
+                    t_eval=times, events=events, dense_output=False)
+    if not sol.success:
+        raise RuntimeError(f'Radau reference failed: {sol.message}')
+    fate, t_fate, y_fate = 'alive', float(sol.t[-1]), sol.y[:, -1]
+    for code, t_ev, y_ev in zip((stepper.WALL, stepper.HEADWALL, stepper.EXIT), sol.t_events,
+                                sol.y_events, strict=True):
+        if len(t_ev):
+            fate, t_fate, y_fate = EVENT_TYPES[code], float(t_ev[0]), y_ev[0]
+    return ReferenceTrajectory(t=sol.t, state=sol.y.T.copy(), fate=fate, t_fate=t_fate,
+                               state_fate=np.asarray(y_fate, float), nfev=int(sol.nfev))
