@@ -41,7 +41,7 @@ particle_sim:
     wall_contact: center
     wall_radius_ratio: 1.0
     max_step: 1.0e-4
-    step_fraction: 0.05
+    tolerance: 1.0e-8
     publish_rate: 30.0
     real_time_factor: 1.0
     max_particles: 200000

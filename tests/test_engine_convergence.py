@@ -1,5 +1,5 @@
-"""Convergence of the ETDRK4 stepper: fourth order, stiff stability, located events,
-determinism."""
+"""Convergence of the exponential RK stepper: fourth order at fixed steps, stiff stability,
+located events, determinism. (Convergence with the tolerance: test_tracer_tolerance.py.)"""
 
 import numpy as np
 import pytest
@@ -14,10 +14,15 @@ THESIS_BV_MODEL = {'forces.drag_law': 'stokes', 'forces.faxen': False,
                    'forces.saffman': False, 'forces.gravity': False}
 
 
+def fixed_steps(h):
+    """Parameters for steps of h s: the loosest tolerance, which these cases never reach."""
+    return {'max_step': h, 'tolerance': 1e-1}
+
+
 def run_fixed_step(params, start, diameter, density, t_end, h):
     """State after t_end with fixed steps h, from rest (a particle injected with the gas
     velocity has zero slip, where Schiller-Naumann's Re^0.687 is not smooth in time)."""
-    sim = Simulation(scenario({**params, 'max_step': h, 'step_fraction': 0.0}))
+    sim = Simulation(scenario({**params, **fixed_steps(h)}))
     sim.add_particles(start, [[0.0, 0.0, 0.0]], diameter, density)
     events = sim.advance(t_end)
     assert len(events) == 0, 'the convergence case must stay inside the chamber'
@@ -48,7 +53,7 @@ def test_stable_and_converged_over_the_thesis_range(diameter, ratio):
     start = [[0.4 * sc.radius, 0.0, 1.0 * sc.radius]]
 
     def where(step):
-        sim = Simulation(scenario({**BV_HEAVY_GAS, 'max_step': step, 'step_fraction': 0.0}))
+        sim = Simulation(scenario({**BV_HEAVY_GAS, **fixed_steps(step)}))
         sim.add_particles(start, None, diameter, density)
         events = sim.advance(1e-3)
         state = events.state[0, :3] if len(events) else sim.particles.state[:3, 0]
@@ -70,10 +75,9 @@ def test_stable_and_converged_over_the_thesis_range(diameter, ratio):
 SETTLING_SRM = {'chamber': 'srm', 'srm.wall_velocity': 0.01, 'gravity': [0.0, -9.81, 0.0]}
 
 
-def located_event(case, diameter, step_scale, forces):
+def located_event(case, diameter, tolerance, forces):
     params = {'chamber': 'bv'} if case == 'exit' else SETTLING_SRM
-    sc = scenario({**params, 'max_step': 1e-4 * step_scale,
-                   'step_fraction': 0.05 * step_scale, **forces})
+    sc = scenario({**params, 'tolerance': tolerance, **forces})
     a = sc.radius
     sim = Simulation(sc)
     if case == 'exit':
@@ -95,25 +99,27 @@ EVENT_CASES = [('exit', 1e-6), ('exit', 25e-6), ('exit', 50e-6),
 
 
 @pytest.mark.parametrize(('case', 'diameter'), EVENT_CASES)
-def test_event_time_and_radius_converge_with_all_forces(diameter, case):
-    """At the default step bounds, halving them moves the event's time, r and z by < 1e-4
-    (relative), all forces on."""
-    e1, e2 = (located_event(case, diameter, k, {}) for k in (1.0, 0.5))
-    for key in ('t', 'r_over_a', 'z_over_a'):
-        assert abs(e1[key] - e2[key]) < 1e-4 * abs(e1[key]), key
+def test_event_time_and_place_follow_the_tolerance_with_all_forces(diameter, case):
+    """All forces on: the event's time and 3-D position move by < 1e-4 (relative, and 1e-5 a)
+    from the default tolerance to one 100x tighter, and by no more from there."""
+    e1, e2, e3 = (located_event(case, diameter, tol, {}) for tol in (1e-8, 1e-10, 1e-12))
+    moved = [np.linalg.norm([a[c] - b[c] for c in 'xyz']) for a, b in ((e1, e3), (e2, e3))]
+    assert moved[0] < 1e-5 * 0.1 and moved[1] <= moved[0], moved
+    assert abs(e1['t'] - e3['t']) < 1e-4 * e3['t']
+    assert abs(e2['t'] - e3['t']) <= abs(e1['t'] - e3['t'])
 
 
 @pytest.mark.parametrize(('case', 'diameter'), EVENT_CASES)
 def test_event_position_converges_thesis_model(diameter, case):
     """With the thesis's trajectory models (Stokes drag only in the BV, plus gravity in the SRM)
-    and step bounds at a quarter of the defaults, halving them moves the event's 3-D position
-    by < 1e-4 a. (After ~100 swirl revolutions the azimuth at the BV exit is the hardest number
-    to converge.)"""
+    the event's 3-D position moves by < 1e-5 a from the default tolerance to 100x tighter.
+    (After ~100 swirl revolutions the azimuth at the BV exit is the hardest number to
+    converge.)"""
     model = THESIS_BV_MODEL if case == 'exit' else {**THESIS_BV_MODEL, 'forces.gravity': True}
-    e1, e2 = (located_event(case, diameter, k, model) for k in (0.25, 0.125))
+    e1, e2 = (located_event(case, diameter, tol, model) for tol in (1e-8, 1e-10))
     moved = np.linalg.norm([e1[c] - e2[c] for c in 'xyz'])
-    assert moved < 1e-4 * 0.1
-    assert abs(e1['t'] - e2['t']) < 1e-4 * e1['t']
+    assert moved < 1e-5 * 0.1
+    assert abs(e1['t'] - e2['t']) < 1e-5 * e1['t']
 
 
 def test_surface_contact_moves_the_wall_in_by_the_radius():

@@ -78,16 +78,16 @@ def test_particles_a_hair_inside_the_wall(params_file):
     assert seen + sim.particles.n == 2 * k
 
 
-@pytest.mark.parametrize('step_fraction', [0.05, 0.0])
+@pytest.mark.parametrize('tolerance', [1e-8, 1e-1])
 @pytest.mark.parametrize('params_file', CHAMBERS)
-def test_a_step_far_too_large_is_still_stable(params_file, step_fraction):
+def test_a_step_far_too_large_is_still_stable(params_file, tolerance):
     """max_step = 1 s (the largest the parameter allows) for 1..500 um: tau_p spans ~1e-7 to
-    0.1 s, so lambda h reaches 1e7 for the smallest; ETDRK4 integrates the drag exactly and the
-    flow-time bound (step_fraction, default 0.05) keeps the step inside the flow's scale, so
-    nothing blows up. With the bound off (0.0) each advance is one step, which can carry a
-    particle far out of the chamber: the stepper halves it until it is finite and its crossing
-    is located on the boundary."""
-    sim = make_sim(params_file, max_step=1.0, step_fraction=step_fraction)
+    0.1 s, so lambda h reaches 1e7 for the smallest; the exponential integrator takes the drag
+    exactly, so nothing blows up. At the default tolerance the error control keeps the step
+    inside the flow's scale; at the loosest (1e-1) a step can carry a particle far out of the
+    chamber: the stepper retries it shorter until it is finite and its crossing is located on
+    the boundary."""
+    sim = make_sim(params_file, max_step=1.0, tolerance=tolerance)
     rng = np.random.default_rng(3)
     k = 40
     sc = sim.scenario

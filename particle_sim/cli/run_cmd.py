@@ -203,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'particle-sim run: error: {exc}', file=sys.stderr)
         return 2
     counts = dict.fromkeys(('injected', *EVENT_TYPES.values()), 0)
+    fate_steps: list[np.ndarray] = []  # accepted tracer steps of each particle that has gone
     for req in requests:
         ids = sim.inject(req)
         counts['injected'] += len(ids)
@@ -217,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
             batch = sim.advance(dt)
             for kind, name in EVENT_TYPES.items():
                 counts[name] += batch.count(kind)
+            fate_steps.append(batch.steps)
             outputs.particle_events(batch)
             outputs.frame(counts)
             bar.update(dt)
@@ -228,6 +230,10 @@ def run(args: argparse.Namespace) -> int:
           f'{injected} injected, {wall} wall impacts, {counts["headwall"]} headwall, '
           f'{counts["exit"]} exits, {counts["invalid"]} invalid, {left} still live; '
           f'confinement {1.0 - wall / injected if injected else 1.0:.3f}')
+    steps = np.concatenate([*fate_steps, sim.particles.steps[:left]])
+    print(f'tracer steps: {steps.mean() if len(steps) else 0.0:.1f} mean, '
+          f'{steps.max() if len(steps) else 0} max per particle; {sim.rejected_steps} rejected '
+          f'(tolerance {sim.scenario["tolerance"]:g})')
     for line in written + [f'{k}: {v}' for k, v in (('mcap', args.mcap), ('rrd', args.rrd))
                            if v]:
         print(line)

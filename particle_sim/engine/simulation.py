@@ -157,6 +157,14 @@ class Simulation:
         self.t += dt
         return batch
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the tracer kernels now, on a throwaway copy,
+        rather than in the first advance that has particles."""
+        copy = Simulation(self.scenario)
+        copy.add_particles(np.array([[0.0, 0.0, 0.5 * self.scenario.length]]), None,
+                           self.scenario['particle.diameter'], 1000.0)
+        copy.advance(1e-6)
+
     def clear(self) -> None:
         """Remove every particle; time goes on."""
         self.particles.clear()

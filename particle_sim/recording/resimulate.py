@@ -136,8 +136,20 @@ class _Clock:
 
     def _choose_step(self, interval_ns: int) -> float:
         # stamps are rounded to ns, so an interval of c s shows as round(c) +- 1 ns
+        if self._slowed_tick(interval_ns) is not None:
+            return self._candidates[0]
         return next((c for c in self._candidates if abs(_ns(c) - interval_ns) <= 1),
                     interval_ns / 1e9)
+
+    def _slowed_tick(self, interval_ns: int) -> float | None:
+        """The step of a node tick its engine budget cut to real_time_factor / publish_rate
+        over 2^k (ros.node), if the interval is one."""
+        step = self._candidates[0]
+        while _ns(step) > interval_ns + 1 and step > 1e-12:
+            step *= 0.5
+            if abs(_ns(step) - interval_ns) <= 1:
+                return step
+        return None
 
     def advance_to(self, stamp_ns: int) -> list:
         """Advance to the stamp; returns the event batches. Raises if time went backwards."""
@@ -149,10 +161,11 @@ class _Clock:
                 "with no recorded reset")
         if stamp_ns > now and self.step is None:
             self.step = self._choose_step(stamp_ns - now)
+        step = self._slowed_tick(stamp_ns - now) or self.step
         batches = []
         while _ns(sim.t) < stamp_ns:
-            full = _ns(sim.t + self.step) <= stamp_ns
-            batches.append(sim.advance(self.step if full else stamp_ns / 1e9 - sim.t))
+            full = _ns(sim.t + step) <= stamp_ns
+            batches.append(sim.advance(step if full else stamp_ns / 1e9 - sim.t))
         return batches
 
 

@@ -2,7 +2,9 @@
 
 Each tick (`publish_rate`, steady wall clock): apply the injection requests queued since the
 last tick (for at most `REQUEST_BUDGET` of the period), advance the engine by
-`real_time_factor / publish_rate` simulated seconds (unless paused), publish /clock,
+`real_time_factor / publish_rate` simulated seconds (unless paused; less when the engine would
+take more than `ENGINE_BUDGET` of the period: the tick stays bounded and the achieved real-time
+factor falls), publish /clock,
 `~/particles` and `~/events`, and at their own rates `~/markers` and /diagnostics. A tick that
 overruns its period is not queued: rcl skips the missed periods, and the achieved real-time
 factor in /diagnostics shows it. Header stamps are simulation time.
@@ -80,6 +82,8 @@ from .parameters import check_changes, declare_parameters
 
 MAX_QUEUED_REQUESTS = 1000
 REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
+ENGINE_BUDGET = 0.5  # fraction of the tick period the engine may take to advance
+MAX_TICK_DIVISION = 2**20  # a slowed tick advances at least the nominal step over this
 MAX_REJECTION_KEYS = 64  # distinct (source, field) counters; field names come from the input
 # Log lines per source and second before the rest are summarised. rclpy's logger inspects the
 # caller's frame on every call (~0.3 ms, even when throttled), so a flood must not reach it.
@@ -122,6 +126,7 @@ class ParticleSimNode(Node):
         super().__init__('particle_sim', **kwargs)
         params = declare_parameters(self)
         self.sim = Simulation(scenario(params))
+        self.sim.warm_up()  # compile the tracer now, before services are up, not in a tick
         self.frame_id = params['frame_id']
         self.paused = False
         self.counts = dict.fromkeys(('received', 'injected_requests', 'injected', 'rejected',
@@ -136,6 +141,8 @@ class ParticleSimNode(Node):
         self._impact_diameters = np.zeros(0)
         self._trails = messages.Trails(params['trail_length'])
         self._tick_ms: deque[float] = deque(maxlen=TICK_WINDOW)
+        self._tick_steps: deque[tuple[int, int]] = deque(maxlen=TICK_WINDOW)  # accepted, rejected
+        self._engine_cost = 0.0  # wall s per simulated s of the last advance
         self._tick_interval_ms: deque[float] = deque(maxlen=TICK_WINDOW)
         self._last_tick = 0.0
         self._progress: deque[tuple[float, float]] = deque()
@@ -316,6 +323,7 @@ class ParticleSimNode(Node):
     def _publish_diagnostics(self, stamp: int) -> None:
         ticks = np.array(self._tick_ms) if self._tick_ms else np.zeros(1)
         p50, p99 = np.percentile(ticks, [50, 99])
+        steps = np.array(self._tick_steps) if self._tick_steps else np.zeros((1, 2))
         intervals = np.array(self._tick_interval_ms) if self._tick_interval_ms else np.zeros(1)
         achieved = self._achieved_rtf()
         period_ms = 1e3 / self._rate()
@@ -335,6 +343,10 @@ class ParticleSimNode(Node):
             'tick_interval_ms_max': f'{intervals.max():.3f}',
             'tick_period_ms': f'{period_ms:.3f}', 'real_time_factor': requested,
             'real_time_factor_achieved': f'{achieved:.4g}', 'paused': self.paused,
+            'steps_per_tick': f'{steps[:, 0].mean():.1f}',
+            'rejected_steps_per_tick': f'{steps[:, 1].mean():.1f}',
+            'steps_total': self.sim.accepted_steps,
+            'rejected_steps_total': self.sim.rejected_steps,
             'injected': c['injected'], 'requests_received': c['received'],
             'requests_injected': c['injected_requests'], 'rejected_requests': c['rejected'],
             'dropped_requests': c['dropped'], 'queued_requests': len(self._queue),
@@ -388,7 +400,7 @@ class ParticleSimNode(Node):
         self._last_tick = start
         self._apply_requests(start + REQUEST_BUDGET / self._rate())
         if not self.paused:
-            self._publish_events(self.sim.advance(self._param('real_time_factor') / self._rate()))
+            self._advance()
         sim, ps = self.sim, self.sim.particles
         stamp = _ns(sim.t)
         clock = ClockMsg()
@@ -410,6 +422,24 @@ class ParticleSimNode(Node):
             self._next_diagnostics = wall + DIAGNOSTICS_PERIOD
             self._publish_diagnostics(stamp)
         self._tick_ms.append(1e3 * (time.perf_counter() - start))
+
+    def _advance(self) -> None:
+        """Advance the engine by real_time_factor / publish_rate, or by that over 2^k when the
+        last advance says it would take more than ENGINE_BUDGET of the tick period: the tick
+        stays bounded and the achieved real-time factor in /diagnostics falls instead. (Powers
+        of two, so a re-simulation recovers the exact step from the recorded stamps.)"""
+        sim = self.sim
+        nominal = self._param('real_time_factor') / self._rate()
+        dt = nominal
+        budget = ENGINE_BUDGET / (self._rate() * self._engine_cost) if self._engine_cost else dt
+        while dt > budget and dt > nominal / MAX_TICK_DIVISION:
+            dt *= 0.5
+        steps = sim.accepted_steps, sim.rejected_steps
+        start = time.perf_counter()
+        batch = sim.advance(dt)
+        self._engine_cost = (time.perf_counter() - start) / dt if sim.particles.n else 0.0
+        self._tick_steps.append((sim.accepted_steps - steps[0], sim.rejected_steps - steps[1]))
+        self._publish_events(batch)
 
     def _record_rrd(self) -> None:
         ps, t = self.sim.particles, self.sim.t
