@@ -71,7 +71,7 @@ MAX_REJECTIONS = 60  # rejected steps in a row before the particle is INVALID
 SAFETY, ALPHA, BETA, MIN_FACTOR, MAX_FACTOR = 0.9, 0.175, 0.1, 0.2, 5.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _profile(kind, prm, tab, s):
     """The flow profiles at s = r^2: interpolated inside the table, exact beyond it."""
     if s < S_MAX:
@@ -81,7 +81,7 @@ def _profile(kind, prm, tab, s):
     return srm_profile(s, prm)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def flow_sample(kind, prm, tab, g, x, y, z):
     """Gas velocity (m/s), gradient (1/s, row-major) and Laplacian (1/(m s)) at a point (m)."""
     a = g[RADIUS]
@@ -108,7 +108,7 @@ def flow_velocity(kind, prm, tab, g, x, y, z):
     return ux * u, uy * u, uz * u
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _phi(z):
     """(e^z, phi_1(z), phi_2(z), phi_3(z), phi_4(z)), phi_k(z) = sum_j z^j / (j + k)!."""
     if abs(z) < 1.0:
@@ -135,26 +135,28 @@ def _acceleration(smp, coef, c, wx, wy, wz):
     return lam * wx + ax, lam * wy + ay, lam * wz + az
 
 
-@njit(cache=True)
-def _derivative(smp, coef, c, lam, wx, wy, wz):
-    """N = (N_x, N_w) of the module docstring at the gas sample `smp` and slip w (m/s): N_x = u
-    (m/s) and N_w = (lam - lambda(w)) w + G (u - w) - a(w) (m/s^2)."""
+@njit(cache=True, inline='always')
+def _derivative(smp, coef, c, lam, rate, wx, wy, wz):
+    """N = (N_x, N_w) of the module docstring at the gas sample `smp` and slip w (m/s), whose
+    drag rate lambda(w) is `rate` (1/s): N_x = u (m/s) and N_w = (lam - lambda(w)) w
+    + G (u - w) - a(w) (m/s^2)."""
     vx, vy, vz = smp[0] - wx, smp[1] - wy, smp[2] - wz
     ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
-    dl = lam - drag_rate(coef, c, wx, wy, wz)
+    dl = lam - rate
     return (smp[0], smp[1], smp[2],
             dl * wx + smp[3] * vx + smp[4] * vy + smp[5] * vz - ax,
             dl * wy + smp[6] * vx + smp[7] * vy + smp[8] * vz - ay,
             dl * wz + smp[9] * vx + smp[10] * vy + smp[11] * vz - az)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _stage(kind, prm, tab, g, coef, c, lam, x, y, z, wx, wy, wz):
     """_derivative at the stage (x, w): the gas sampled at x."""
-    return _derivative(flow_sample(kind, prm, tab, g, x, y, z), coef, c, lam, wx, wy, wz)
+    return _derivative(flow_sample(kind, prm, tab, g, x, y, z), coef, c, lam,
+                       drag_rate(coef, c, wx, wy, wz), wx, wy, wz)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _combine(x, w, cx, cw, k, f):
     """One component of a stage: (x + cx w, cw w) plus the weights k = (a_x, beta, a_w) of
     the derivative f = (N_x, N_w)."""
@@ -365,13 +367,14 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
     s = (sv[0], sv[1], sv[2], smp0[0] - sv[3], smp0[1] - sv[4], smp0[2] - sv[5])  # (x, w)
     h = step[i] if step[i] > 0.0 else _initial_step(g, smp0)
     err_prev = error[i] if error[i] > 0.0 else 1.0
+    rate0 = drag_rate(coef, c, s[3], s[4], s[5])
     t = 0.0
     while dt - t > 1e-14 * dt:
         h = min(h, _step_bound(g, smp0))
-        lam = drag_slope(coef, c, s[3], s[4], s[5])
-        f1 = _derivative(smp0, coef, c, lam, s[3], s[4], s[5])
+        lam = drag_slope(coef, rate0)
+        f1 = _derivative(smp0, coef, c, lam, rate0, s[3], s[4], s[5])
         misses = 0
-        smp1 = smp0
+        smp1, rate1 = smp0, rate0
         while True:  # until a step is accepted: finite, within the tolerance, any crossing located
             h_try = min(h, dt - t)
             e, f4, kb4 = etd_step(kind, prm, tab, g, coef, c, lam, h_try, f1,
@@ -379,8 +382,9 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
             err = math.inf
             if _finite(e):
                 smp1 = flow_sample(kind, prm, tab, g, e[0], e[1], e[2])
-                err = _error_norm(g, lam, f4, _derivative(smp1, coef, c, lam, e[3], e[4], e[5]),
-                                  kb4)
+                rate1 = drag_rate(coef, c, e[3], e[4], e[5])
+                err = _error_norm(g, lam, f4,
+                                  _derivative(smp1, coef, c, lam, rate1, e[3], e[4], e[5]), kb4)
             which, best = ALIVE, h_try
             if err <= 1.0:
                 which = _crossed(e[0], e[1], e[2], r_wall, length)
@@ -407,7 +411,7 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
             _finish(i, which, t + best, sv, status, event_t, event_state)
             return
         t += h_try
-        s, smp0 = e, smp1
+        s, smp0, rate0 = e, smp1, rate1
         if h_try == h:  # a step cut short by the call's end keeps the controller's proposal
             h = h_try * (_controller_factor(err, err_prev) if misses == 0 else
                          min(1.0, _controller_factor(err, err_prev)))

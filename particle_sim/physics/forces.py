@@ -85,11 +85,11 @@ def drag_rate(coef, c, wx, wy, wz):
 
 
 @njit(cache=True)
-def drag_slope(coef, c, wx, wy, wz):
-    """d(f |w|)/d|w| / tau_eff (1/s): the drag deceleration's rate of change with the slip speed,
-    f / tau_eff (Stokes) or (1 + 1.687 * 0.15 Re^0.687) / tau_eff (Schiller-Naumann)."""
-    lam = drag_rate(coef, c, wx, wy, wz)
-    return lam + 0.687 * (lam - coef[0])
+def drag_slope(coef, rate):
+    """d(f |w|)/d|w| / tau_eff (1/s) from the drag rate f / tau_eff (1/s) at the same slip: the
+    drag deceleration's rate of change with the slip speed, f / tau_eff (Stokes) or
+    (1 + 1.687 * 0.15 Re^0.687) / tau_eff (Schiller-Naumann)."""
+    return rate + 0.687 * (rate - coef[0])
 
 
 @njit(cache=True)
