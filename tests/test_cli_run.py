@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -108,3 +109,35 @@ def test_thesis_scenario_reproduces_fig_5_4_from_r_0_1(tmp_path):
     assert fate[1]['type'] == 'exit' and fate[25]['type'] == 'exit'
     assert fate[1]['r_over_a'] < 0.1 < fate[25]['r_over_a'] < 1 / 2**0.5
     assert fate[50]['type'] == 'wall_impact' and fate[50]['z_over_a'] < 0.01
+
+
+def test_tolerance_sets_the_accuracy_and_the_steps(tmp_path):
+    """`--set tolerance=1e-9` lands exit and impact points within 1e-5 a of scipy Radau (an
+    independent solver on the exact flow); `--set tolerance=1e-5` takes several times fewer
+    steps, read from the fate events; the summary reports the steps."""
+    from particle_sim.engine.reference import reference_trajectory
+    from particle_sim.engine.simulation import Simulation
+    from particle_sim.physics.parameters import scenario
+    from particle_sim.physics.params_file import read_params_file
+
+    thesis = REPO / 'msg_configs' / 'bv_thesis.yaml'
+    request = tmp_path / 'req.yaml'
+    request.write_text('{count: 3, position: {r: 0.1, z: 0.001}, '
+                       'diameter: [5.0e-6, 25.0e-6, 50.0e-6]}')
+    fates = {}
+    for tol in ('1e-9', '1e-5'):
+        out = particle_sim('run', '--params', thesis, '--set', f'tolerance={tol}', '--request',
+                           request, '--until-done', '--events', f'{tol}.jsonl', cwd=tmp_path)
+        assert out.returncode == 0, out.stderr
+        assert 'tracer steps:' in out.stdout and f'(tolerance {float(tol):g})' in out.stdout
+        events = [json.loads(x) for x in (tmp_path / f'{tol}.jsonl').read_text().splitlines()]
+        fates[tol] = {e['id']: e for e in events}
+    sim = Simulation(scenario(read_params_file(thesis)))
+    a = sim.scenario.radius
+    for i, e in fates['1e-9'].items():
+        x0 = np.array([0.1 * a, 0.0, 0.001 * a])
+        ref = reference_trajectory(sim, x0, sim.gas_velocity(x0[None])[0], e['diameter'],
+                                   e['density'], 1.0, rtol=1e-10)
+        assert e['type'] == ref.fate
+        assert np.linalg.norm(ref.state_fate[:3] - [e[c] for c in 'xyz']) < 1e-5 * a
+        assert e['steps'] > 3 * fates['1e-5'][i]['steps'] > 0
