@@ -42,7 +42,9 @@ All arrays SI: state (6, n) rows x, y, z (m), vx, vy, vz (m/s).
 from __future__ import annotations
 
 import math
+import os
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -56,6 +58,12 @@ from ..physics.forces import (
     particle_coefficients,
 )
 from .profile_table import S_MAX, table_profile, table_values
+
+# numba's workqueue threading layer unless the user chose one: on a machine whose other core is
+# busy, an OpenMP parallel region waited ~15 ms for its descheduled worker (measured: 15 ms per
+# advance call of a single particle, against 36 us with workqueue; the same throughput at 1e5).
+if 'NUMBA_THREADING_LAYER' not in os.environ:
+    numba.config.THREADING_LAYER = 'workqueue'
 
 ALIVE, WALL, HEADWALL, EXIT, INVALID = 0, 1, 2, 3, 4
 KIND_BV, KIND_SRM = 0, 1

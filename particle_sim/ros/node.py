@@ -83,7 +83,7 @@ from .parameters import check_changes, declare_parameters
 MAX_QUEUED_REQUESTS = 1000
 REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
 ENGINE_BUDGET = 0.5  # fraction of the tick period the engine may take to advance
-MAX_TICK_DIVISION = 2**20  # a slowed tick advances at least the nominal step over this
+MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 2^this
 MAX_REJECTION_KEYS = 64  # distinct (source, field) counters; field names come from the input
 # Log lines per source and second before the rest are summarised. rclpy's logger inspects the
 # caller's frame on every call (~0.3 ms, even when throttled), so a flood must not reach it.
@@ -142,7 +142,7 @@ class ParticleSimNode(Node):
         self._trails = messages.Trails(params['trail_length'])
         self._tick_ms: deque[float] = deque(maxlen=TICK_WINDOW)
         self._tick_steps: deque[tuple[int, int]] = deque(maxlen=TICK_WINDOW)  # accepted, rejected
-        self._engine_cost = 0.0  # wall s per simulated s of the last advance
+        self._tick_division = 0  # a tick advances the nominal step over 2^this (_advance)
         self._tick_interval_ms: deque[float] = deque(maxlen=TICK_WINDOW)
         self._last_tick = 0.0
         self._progress: deque[tuple[float, float]] = deque()
@@ -424,20 +424,21 @@ class ParticleSimNode(Node):
         self._tick_ms.append(1e3 * (time.perf_counter() - start))
 
     def _advance(self) -> None:
-        """Advance the engine by real_time_factor / publish_rate, or by that over 2^k when the
-        last advance says it would take more than ENGINE_BUDGET of the tick period: the tick
-        stays bounded and the achieved real-time factor in /diagnostics falls instead. (Powers
-        of two, so a re-simulation recovers the exact step from the recorded stamps.)"""
+        """Advance the engine by real_time_factor / publish_rate over 2^k: k grows by one after
+        an advance that took more than ENGINE_BUDGET of the tick period and shrinks by one after
+        one that took less than a third of it, so the tick stays bounded and the achieved
+        real-time factor in /diagnostics falls instead. (Powers of two, so a re-simulation
+        recovers the exact step from the recorded stamps.)"""
         sim = self.sim
-        nominal = self._param('real_time_factor') / self._rate()
-        dt = nominal
-        budget = ENGINE_BUDGET / (self._rate() * self._engine_cost) if self._engine_cost else dt
-        while dt > budget and dt > nominal / MAX_TICK_DIVISION:
-            dt *= 0.5
+        dt = self._param('real_time_factor') / self._rate() / 2**self._tick_division
         steps = sim.accepted_steps, sim.rejected_steps
         start = time.perf_counter()
         batch = sim.advance(dt)
-        self._engine_cost = (time.perf_counter() - start) / dt if sim.particles.n else 0.0
+        used = (time.perf_counter() - start) * self._rate()  # fraction of the period
+        if used > ENGINE_BUDGET and self._tick_division < MAX_TICK_DIVISION:
+            self._tick_division += 1
+        elif used < ENGINE_BUDGET / 3 and self._tick_division > 0:
+            self._tick_division -= 1
         self._tick_steps.append((sim.accepted_steps - steps[0], sim.rejected_steps - steps[1]))
         self._publish_events(batch)
 
