@@ -116,6 +116,7 @@ def test_every_injected_particle_gets_one_final_event(fresh):
     assert ids == list(range(injected[0]['first_id'], injected[0]['last_id'] + 1))
     for e in fresh.labelled('fate', TERMINAL):
         assert {'t', 'x', 'y', 'z', 'r_over_a', 'z_over_a', 'diameter'} <= set(e)
+        assert e['steps'] > 0 and e['rejected'] >= 0  # the tracer's steps for this particle
         if e['type'] == 'exit':
             assert e['z_over_a'] == pytest.approx(L / A)
 
@@ -256,3 +257,23 @@ def test_node_reports_no_nan_positions_and_finite_events(fresh):
     p = _live(fresh)
     assert all(np.all(np.isfinite(p[n])) for n in ('x', 'y', 'z', 'vx', 'vy', 'vz'))
     assert all(math.isfinite(e['x']) for e in fresh.labelled('many', TERMINAL))
+
+
+def test_diagnostics_give_steps_and_the_engine_slows_instead_of_the_tick(fresh):
+    """/diagnostics reports the tracer's steps per tick; with more work than a tick can hold
+    (1 um particles at real-time factor 1: ~10^4 steps each per tick) the engine advances less
+    per tick and the achieved real-time factor says so."""
+    fresh.send('{count: 500, position: {r: 0.5, z: 0.5}, spread: {r: 0.8, theta: 6.283}, '
+               'diameter: 1.0e-6, label: heavy}')
+    assert fresh.spin_until(lambda: fresh.labelled('heavy', {'injected'}))
+    assert fresh.set_param('real_time_factor', 1.0).successful
+    try:
+        assert fresh.spin_until(lambda: float(fresh.diagnostics.get('steps_per_tick', 0)) > 0
+                                and float(fresh.diagnostics['real_time_factor'] or 0) == 1.0
+                                and float(fresh.diagnostics['real_time_factor_achieved']) < 0.5,
+                                20.0), fresh.diagnostics
+        assert int(fresh.diagnostics['steps_total']) > 0
+        assert float(fresh.diagnostics['rejected_steps_per_tick']) >= 0
+    finally:
+        assert fresh.set_param('real_time_factor', RTF).successful
+        assert fresh.call(fresh.clear, Trigger.Request()).success
