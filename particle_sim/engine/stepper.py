@@ -158,17 +158,26 @@ def _derivative(smp, coef, c, lam, rate, wx, wy, wz):
 
 
 @njit(cache=True, inline='always')
-def _stage(kind, prm, tab, g, coef, c, lam, x, y, z, wx, wy, wz):
-    """_derivative at the stage (x, w): the gas sampled at x."""
-    return _derivative(flow_sample(kind, prm, tab, g, x, y, z), coef, c, lam,
-                       drag_rate(coef, c, wx, wy, wz), wx, wy, wz)
+def _stage(kind, prm, tab, g, coef, c, lam, p):
+    """_derivative at the stage p = (x, w): the gas sampled at x."""
+    return _derivative(flow_sample(kind, prm, tab, g, p[0], p[1], p[2]), coef, c, lam,
+                       drag_rate(coef, c, p[3], p[4], p[5]), p[3], p[4], p[5])
 
 
 @njit(cache=True, inline='always')
-def _combine(x, w, cx, cw, k, f):
-    """One component of a stage: (x + cx w, cw w) plus the weights k = (a_x, beta, a_w) of
-    the derivative f = (N_x, N_w)."""
-    return x + cx * w + k[0] * f[0] + k[1] * f[1], cw * w + k[2] * f[1]
+def _start(s, cx, cw):
+    """exp(c hL) applied to s = (x, w): (x + cx w, cw w) per component."""
+    return (s[0] + cx * s[3], s[1] + cx * s[4], s[2] + cx * s[5], cw * s[3], cw * s[4],
+            cw * s[5])
+
+
+@njit(cache=True, inline='always')
+def _plus(p, k, f):
+    """p = (x, w) plus N = f with the weights k = (a_x, beta, a_w): a_x N_x + beta N_w in the
+    position, a_w N_w in the slip."""
+    return (p[0] + k[0] * f[0] + k[1] * f[3], p[1] + k[0] * f[1] + k[1] * f[4],
+            p[2] + k[0] * f[2] + k[1] * f[5], p[3] + k[2] * f[3], p[4] + k[2] * f[4],
+            p[5] + k[2] * f[5])
 
 
 @njit(cache=True)
@@ -202,47 +211,16 @@ def etd_step(kind, prm, tab, g, coef, c, lam, h, f1, x, y, z, wx, wy, wz):
     kb1 = (h / 6.0, h * h * (3.0 * p3 - p2 - 4.0 * p4), h * (p1 - 3.0 * p2 + 4.0 * p3))
     kb4 = (h / 6.0, h * h * (p3 - 4.0 * p4), h * (4.0 * p3 - p2))
     kb5 = (h * 2.0 / 3.0, h * h * (8.0 * p4 - 4.0 * p3), h * (4.0 * p2 - 8.0 * p3))
-    f = f1
-    x2, w2x = _combine(x, wx, cx2, e2, k21, (f[0], f[3]))
-    y2, w2y = _combine(y, wy, cx2, e2, k21, (f[1], f[4]))
-    z2, w2z = _combine(z, wz, cx2, e2, k21, (f[2], f[5]))
-    f2 = _stage(kind, prm, tab, g, coef, c, lam, x2, y2, z2, w2x, w2y, w2z)
-    x3, w3x = _combine(x, wx, cx2, e2, k31, (f[0], f[3]))
-    y3, w3y = _combine(y, wy, cx2, e2, k31, (f[1], f[4]))
-    z3, w3z = _combine(z, wz, cx2, e2, k31, (f[2], f[5]))
-    x3, w3x = _combine(x3, w3x, 0.0, 1.0, k32, (f2[0], f2[3]))
-    y3, w3y = _combine(y3, w3y, 0.0, 1.0, k32, (f2[1], f2[4]))
-    z3, w3z = _combine(z3, w3z, 0.0, 1.0, k32, (f2[2], f2[5]))
-    f3 = _stage(kind, prm, tab, g, coef, c, lam, x3, y3, z3, w3x, w3y, w3z)
+    s0 = (x, y, z, wx, wy, wz)
+    half, full = _start(s0, cx2, e2), _start(s0, cx1, e1)
+    f2 = _stage(kind, prm, tab, g, coef, c, lam, _plus(half, k21, f1))
+    f3 = _stage(kind, prm, tab, g, coef, c, lam, _plus(_plus(half, k31, f1), k32, f2))
     s23 = (f2[0] + f3[0], f2[1] + f3[1], f2[2] + f3[2], f2[3] + f3[3], f2[4] + f3[4],
            f2[5] + f3[5])
-    x4, w4x = _combine(x, wx, cx1, e1, k41, (f[0], f[3]))
-    y4, w4y = _combine(y, wy, cx1, e1, k41, (f[1], f[4]))
-    z4, w4z = _combine(z, wz, cx1, e1, k41, (f[2], f[5]))
-    x4, w4x = _combine(x4, w4x, 0.0, 1.0, k42, (s23[0], s23[3]))
-    y4, w4y = _combine(y4, w4y, 0.0, 1.0, k42, (s23[1], s23[4]))
-    z4, w4z = _combine(z4, w4z, 0.0, 1.0, k42, (s23[2], s23[5]))
-    f4 = _stage(kind, prm, tab, g, coef, c, lam, x4, y4, z4, w4x, w4y, w4z)
-    x5, w5x = _combine(x, wx, cx2, e2, k51, (f[0], f[3]))
-    y5, w5y = _combine(y, wy, cx2, e2, k51, (f[1], f[4]))
-    z5, w5z = _combine(z, wz, cx2, e2, k51, (f[2], f[5]))
-    x5, w5x = _combine(x5, w5x, 0.0, 1.0, k52, (s23[0], s23[3]))
-    y5, w5y = _combine(y5, w5y, 0.0, 1.0, k52, (s23[1], s23[4]))
-    z5, w5z = _combine(z5, w5z, 0.0, 1.0, k52, (s23[2], s23[5]))
-    x5, w5x = _combine(x5, w5x, 0.0, 1.0, k54, (f4[0], f4[3]))
-    y5, w5y = _combine(y5, w5y, 0.0, 1.0, k54, (f4[1], f4[4]))
-    z5, w5z = _combine(z5, w5z, 0.0, 1.0, k54, (f4[2], f4[5]))
-    f5 = _stage(kind, prm, tab, g, coef, c, lam, x5, y5, z5, w5x, w5y, w5z)
-    xn, wnx = _combine(x, wx, cx1, e1, kb1, (f[0], f[3]))
-    yn, wny = _combine(y, wy, cx1, e1, kb1, (f[1], f[4]))
-    zn, wnz = _combine(z, wz, cx1, e1, kb1, (f[2], f[5]))
-    xn, wnx = _combine(xn, wnx, 0.0, 1.0, kb4, (f4[0], f4[3]))
-    yn, wny = _combine(yn, wny, 0.0, 1.0, kb4, (f4[1], f4[4]))
-    zn, wnz = _combine(zn, wnz, 0.0, 1.0, kb4, (f4[2], f4[5]))
-    xn, wnx = _combine(xn, wnx, 0.0, 1.0, kb5, (f5[0], f5[3]))
-    yn, wny = _combine(yn, wny, 0.0, 1.0, kb5, (f5[1], f5[4]))
-    zn, wnz = _combine(zn, wnz, 0.0, 1.0, kb5, (f5[2], f5[5]))
-    return (xn, yn, zn, wnx, wny, wnz), f4, kb4
+    f4 = _stage(kind, prm, tab, g, coef, c, lam, _plus(_plus(full, k41, f1), k42, s23))
+    f5 = _stage(kind, prm, tab, g, coef, c, lam,
+                _plus(_plus(_plus(half, k51, f1), k52, s23), k54, f4))
+    return _plus(_plus(_plus(full, kb1, f1), kb4, f4), kb5, f5), f4, kb4
 
 
 @njit(cache=True)
