@@ -26,9 +26,19 @@ test: setup
 run: setup
 	$(PY) -m particle_sim.cli.main demo
 
-bench: setup
-	$(PY) bench/tracer.py --n 100000 --steps 20 --forces drag
-	$(PY) bench/tracer.py --n 100000 --steps 20 --forces all
+# The benchmarks run in their own venv: the peers they time (JAX, diffrax) are pinned in
+# requirements-bench.txt and never enter the runtime environment.
+BENCH_VENV := .venv-bench
+BENCH_PY := $(BENCH_VENV)/bin/python
+
+bench:
+	test -x $(BENCH_PY) || $(PYTHON) -m venv $(BENCH_VENV)
+	$(BENCH_PY) -m pip install --disable-pip-version-check -q -r requirements.txt -r requirements-bench.txt
+	$(BENCH_PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	$(BENCH_PY) bench/tracer.py --n 100000 --forces both --json
+	$(BENCH_PY) bench/tolerance.py --forces drag
+	$(BENCH_PY) bench/tolerance.py --forces all
+	$(BENCH_PY) bench/ensemble.py --json
 
 clean:
 	rm -rf build install log runs

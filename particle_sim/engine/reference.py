@@ -46,23 +46,26 @@ def _derivative(kind, prm, g, coef, c, y):
 
 @dataclass
 class ReferenceTrajectory:
-    """A Radau solution: `t` (s) and `state` (k, 6) SI at the requested times (those before the
-    fate), the `fate` ('alive' or an event type), its time `t_fate` (s) and `state_fate` (6,),
-    and solve_ivp's evaluation count `nfev`."""
+    """A solve_ivp solution: `t` (s) and `state` (k, 6) SI at the requested times before the
+    fate (every step's end if no times were requested), the `fate` ('alive' at t_end or an event
+    type), its time `t_fate` (s) and `state_fate` (6,), the solver's `steps` and `nfev`."""
 
     t: np.ndarray
     state: np.ndarray
     fate: str
     t_fate: float
     state_fate: np.ndarray
+    steps: int
     nfev: int
 
 
 def reference_trajectory(sim, position, velocity, diameter: float, density: float,
-                         t_end: float, times=None, rtol: float = 1e-11) -> ReferenceTrajectory:
+                         t_end: float, times=None, rtol: float = 1e-11,
+                         method: str = 'Radau') -> ReferenceTrajectory:
     """Integrate one particle of `sim`'s scenario (position m, velocity m/s, diameter m,
-    density kg/m^3) from 0 to t_end (s) or its fate. Error weights: positions by `rtol` a,
-    velocities by `rtol` U (plus `rtol` relative), the tracer's scales."""
+    density kg/m^3) from 0 to t_end (s) or its fate with solve_ivp's `method` (Radau; the
+    benchmarks also time DOP853). Error weights: positions by `rtol` a, velocities by `rtol` U
+    (plus `rtol` relative), the tracer's scales. Raises RuntimeError if the solver fails."""
     g, c = sim._g, sim._c
     kind, prm = sim._kind, sim._prm
     coef = np.array(particle_coefficients(float(diameter), float(density), c))
@@ -86,14 +89,23 @@ def reference_trajectory(sim, position, velocity, diameter: float, density: floa
         ev.terminal, ev.direction = True, 1.0
     y0 = np.concatenate([np.asarray(position, float), np.asarray(velocity, float)])
     scale = np.array([a, a, a] + [max(g[stepper.VELOCITY], 1e-12)] * 3)
-    sol = solve_ivp(rhs, (0.0, t_end), y0, method='Radau', rtol=rtol, atol=rtol * scale,
-                    t_eval=times, events=events, dense_output=False)
+    # an explicit method's trial step far beyond a stiff particle's stability limit overflows
+    # its stages; solve_ivp rejects it and retries shorter
+    with np.errstate(over='ignore', invalid='ignore'):
+        sol = solve_ivp(rhs, (0.0, t_end), y0, method=method, rtol=rtol, atol=rtol * scale,
+                        events=events, dense_output=times is not None)
     if not sol.success:
-        raise RuntimeError(f'Radau reference failed: {sol.message}')
+        raise RuntimeError(f'{method} reference failed: {sol.message}')
     fate, t_fate, y_fate = 'alive', float(sol.t[-1]), sol.y[:, -1]
     for code, t_ev, y_ev in zip((stepper.WALL, stepper.HEADWALL, stepper.EXIT), sol.t_events,
                                 sol.y_events, strict=True):
         if len(t_ev):
             fate, t_fate, y_fate = EVENT_TYPES[code], float(t_ev[0]), y_ev[0]
-    return ReferenceTrajectory(t=sol.t, state=sol.y.T.copy(), fate=fate, t_fate=t_fate,
-                               state_fate=np.asarray(y_fate, float), nfev=int(sol.nfev))
+    if times is None:
+        t, state = sol.t, sol.y.T.copy()
+    else:
+        t = np.asarray([u for u in times if u <= t_fate], float)
+        state = sol.sol(t).T if len(t) else np.zeros((0, 6))
+    return ReferenceTrajectory(t=t, state=state, fate=fate, t_fate=t_fate,
+                               state_fate=np.asarray(y_fate, float), steps=len(sol.t) - 1,
+                               nfev=int(sol.nfev))

@@ -38,7 +38,7 @@ class Simulation:
         self.t = 0.0
         self.particles = ParticleSet(sc['max_particles'])
         self._rng = np.random.default_rng(self.seed)
-        self.accepted_steps = 0  # tracer steps of every particle so far, accepted and rejected
+        self.accepted_steps = 0  # tracer steps of every particle so far
         self.rejected_steps = 0
         self._configure()
 

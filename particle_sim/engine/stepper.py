@@ -1,29 +1,29 @@
-"""The particle integrator: exponential RK4 (Cox–Matthews ETDRK4) in Cartesian coordinates.
+"""The particle integrator: an error-controlled exponential Runge–Kutta method in Cartesian
+coordinates, in position and slip (docs/TRACER.md).
 
-Each particle obeys x' = v, v' = lambda (u(x) - v) + a(x, v), lambda = f / tau_eff (drag,
-thesis eq. 2.20; a: the other forces of chapter 2, `physics.forces`). Over one step lambda is
-frozen at its start value lambda_n and the system is split into the linear part
-L = [[0, 1], [0, -lambda_n]] (per component) and the remainder
-N = (0, lambda_n u(x) + (lambda(x, v) - lambda_n)(u - v) + a(x, v)). The linear part is integrated
-exactly through the matrix functions phi_k(hL), which for this upper-triangular block are
+Each particle obeys x' = v, v' = lambda(w) w + a(x, w) with the slip w = u(x) - v, lambda =
+f / tau_eff (drag, thesis eq. 2.20, 2.23; a: the other forces of chapter 2, `physics.forces`).
+The tracer integrates (x, w): x' = u - w, w' = G (u - w) - lambda(w) w - a, G = grad u. Over one
+step the drag slope lambda_n = d(f |w|)/d|w| / tau_eff at the start is frozen into the linear
+part L = [[0, -1], [0, -lambda_n]] (per component), the remainder being
+N = (u(x), (lambda_n - lambda(w)) w + G (u - w) - a). The step is the stiff-order-4 exponential
+Runge–Kutta method of Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19), whose
+coefficients are combinations of
 
-    phi_k(hL) = [[1/k!, h phi_{k+1}(z)], [0, phi_k(z)]],   z = -lambda_n h,
+    phi_k(c hL) = [[1/k!, -c h phi_{k+1}(c z)], [0, phi_k(c z)]],   z = -lambda_n h,
 
-so a particle of any response time tau_p is stable at any step, the stiff limit v -> u is reached
-exactly, and for lambda h -> 0 the scheme is an ordinary fourth-order Runge–Kutta method (Cox &
-Matthews 2002, J. Comput. Phys. 176).
+so a particle of any response time tau_p is stable and accurate at any step, and for
+lambda h -> 0 the scheme is a classical fourth-order Runge–Kutta method.
 
-Error control (docs/TRACER.md): the embedded solution replaces the fourth stage N4 in the final
-combination by N5 = N at the step's result (first same as last: that gas sample is the next
-step's first), a third-order exponential method, so the error estimate is
-(h^2 (4 phi_4 - phi_3), h (4 phi_3 - phi_2)) (N4 - N5) in (x, v) at no extra gas sample. Its
-norm, the largest of |dx| / a and |dv| / U over the components, divided by `tolerance`, drives
-a PI controller per particle (h_new = h 0.9 err^-0.175 err_prev^0.1, bounded to [0.2, 5] h);
-a step with err > 1 is rejected and retried shorter. Each particle keeps its step across calls
-and counts its accepted and rejected steps. `max_step` caps the step; `step_fraction` > 0 adds
-the old flow-time bound step_fraction / |grad u| (off by default). Particles are independent
-(one-way coupling), so the loop runs in parallel and the result does not depend on the thread
-count.
+Error control: the embedded solution replaces the fourth stage N4 (the one at t + h) in the
+final combination by N5 = N at the step's result (first same as last: that gas sample is the
+next step's first), a third-order exponential method; the estimate b_4(hL) (N4 - N5), positions
+by a and slips by max(U, lambda_n a), over `tolerance`, drives a PI controller per particle
+(h_new = h 0.9 err^-0.175 err_prev^0.1, bounded to [0.2, 5] h); a step with err > 1 is rejected
+and retried shorter. Each particle keeps its step across calls and counts its accepted and
+rejected steps. `max_step` caps the step; `step_fraction` > 0 adds the first version's bound
+step_fraction / |grad u| (off by default). Particles are independent (one-way coupling), so the
+loop runs in parallel and the result does not depend on the thread count.
 
 Boundary crossings (wall r = r_wall = wall_radius_ratio a, less D/2 for surface contact;
 headwall z = 0; exit z = L) are located inside the step where they occur: the step length to
