@@ -59,9 +59,6 @@ class Simulation:
         g[stepper.MAX_STEP] = p['max_step']
         g[stepper.STEP_FRACTION] = p['step_fraction']
         g[stepper.TOLERANCE] = p['tolerance']
-        g[stepper.FULL_FORCES] = float(p['forces.drag_law'] == 'schiller_naumann' or any(
-            p[f'forces.{name}'] for name in ('faxen', 'virtual_mass', 'pressure_gradient',
-                                             'saffman')))
         self._g = g
         self.particles.max_particles = p['max_particles']
 

@@ -71,9 +71,9 @@ KIND_BV, KIND_SRM = 0, 1
 _INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np.float64)
 
 # Layout of the geometry/step array `g`.
-(RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, FULL_FORCES, WALL_RADIUS,
- TOLERANCE) = range(9)
-N_GEOMETRY = 9
+RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, WALL_RADIUS, TOLERANCE = \
+    range(8)
+N_GEOMETRY = 8
 MAX_REJECTIONS = 60  # rejected steps in a row before the particle is INVALID
 # PI step-size controller (Gustafsson): exponents 0.7/k and 0.4/k for an error of order k = 4.
 SAFETY, ALPHA, BETA, MIN_FACTOR, MAX_FACTOR = 0.9, 0.175, 0.1, 0.2, 5.0
