@@ -78,7 +78,7 @@ def error(chamber: str, forces: str, diameter: float, tolerance: float | None,
     ref_where = np.array([[ref_fate[c] for c in 'xyz']])
     gaps = np.linalg.norm(np.vstack([pos[:k], where]) - np.vstack([ref_pos[:k], ref_where]),
                           axis=1)
-    return float(gaps.max()) / 0.1
+    return float(gaps.max()) / scenario(case_params(chamber, forces)).radius
 
 
 CASES = ([('bv', f, d) for f in ('drag', 'all') for d in BV_SIZES]

@@ -22,8 +22,9 @@ class ParticleSet:
     started), `error` (the last accepted error norm), `steps` and `rejected` (accepted and
     rejected steps so far). Only the first `n` columns are live."""
 
-    _PER_PARTICLE = ('diameter', 'density', 'ids', 'label', 't_injected', 'step', 'error',
-                     'steps', 'rejected')
+    _PER_PARTICLE = {'diameter': np.float64, 'density': np.float64, 'ids': np.uint32,
+                     'label': np.int32, 't_injected': np.float64, 'step': np.float64,
+                     'error': np.float64, 'steps': np.int64, 'rejected': np.int64}
 
     def __init__(self, max_particles: int, capacity: int = 1024):
         self.max_particles = int(max_particles)
@@ -37,11 +38,7 @@ class ParticleSet:
         old = getattr(self, 'state', None)
         n = self.n
         state = np.zeros((6, capacity))
-        fresh = {'diameter': np.zeros(capacity), 'density': np.zeros(capacity),
-                 'ids': np.zeros(capacity, np.uint32), 'label': np.zeros(capacity, np.int32),
-                 't_injected': np.zeros(capacity), 'step': np.zeros(capacity),
-                 'error': np.zeros(capacity), 'steps': np.zeros(capacity, np.int64),
-                 'rejected': np.zeros(capacity, np.int64)}
+        fresh = {name: np.zeros(capacity, dtype) for name, dtype in self._PER_PARTICLE.items()}
         if old is not None:
             state[:, :n] = self.state[:, :n]
             for name, arr in fresh.items():

@@ -1,9 +1,10 @@
-"""Independent reference trajectories: scipy's Radau IIA (implicit, order 5) on the particle ODE.
+"""Independent reference trajectories: scipy's Radau IIA (implicit, order 5; or another
+solve_ivp method) on the particle ODE.
 
 The oracle for the tracer's accuracy claims. It shares nothing with the tracer's integrator: the
 right-hand side is x' = v, v' = drag_rate (u - v) + other_acceleration (`physics.forces`, thesis
 ch. 2) with the gas from the exact flow profiles (`flows`, not the tracer's table), integrated by
-`scipy.integrate.solve_ivp(method='Radau')` with the boundaries as terminal events. It is slow
+`scipy.integrate.solve_ivp` with the boundaries as terminal events. It is slow
 (one Python call per evaluation): a few particles at a time, in tests and benchmarks.
 """
 
