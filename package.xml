@@ -9,7 +9,11 @@
   <maintainer email="dev@particle-sim.invalid">particle_sim developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS packages -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rosidl_runtime_py</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -17,10 +21,25 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- optional at run time: `ros2 launch particle_sim particle_sim.launch.py [rviz:=true]` -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>rviz2</exec_depend>
+  <!-- Python libraries, by their rosdep keys (ros/rosdistro rosdep/python.yaml) -->
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>  <!-- pip: brings mcap, lz4, zstandard -->
+  <!-- pip keys rosdistro does not define: rosdep/particle_sim.yaml defines them (README) -->
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-rerun-sdk-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

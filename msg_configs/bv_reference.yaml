@@ -1,15 +1,15 @@
-# Bidirectional vortex reference case: thesis Table 3-2, reference column.
+# Bidirectional vortex reference case: thesis Table 3-2, reference column, with every force of
+# chapter 2 on.
 #   ros2 run particle_sim particle_sim_node --ros-args --params-file msg_configs/bv_reference.yaml
 #   particle-sim run --params msg_configs/bv_reference.yaml
 #
-# Gas density: Table 3-2 gives U, a, kappa and V but neither mu nor rho_f. This file takes the
-# "derived from V" reading (gas.density: 0.0): Re = V / (2 pi kappa) (eq. 3.29) = 795.8,
-# nu = U a / Re = 6.28e-3 m^2/s, rho_f = mu / nu = 4.77e-3 kg/m^3 with mu = 3.0e-5 Pa s.
-# The alternative reading takes the SRM gas (Table 3-1: nu = eps a U_w = 1.0e-4 m^2/s,
-# rho_f = 0.3 kg/m^3): set gas.density: 0.3 (about 60x denser; the flow field is the same, the
-# particle density rho_p = density_ratio * rho_f and so the response times change). The studies
-# find that the SRM-gas reading is the one that reproduces the thesis (REPRODUCTION.md):
-# msg_configs/bv_thesis.yaml is that case, with the thesis's drag-only model.
+# Gas: Table 3-2 gives U, a, kappa and V but neither mu nor rho_f. This file takes the SRM gas
+# (Table 3-1: mu = 3.0e-5 Pa s, nu = eps a U_w = 1.0e-4 m^2/s, rho_f = 0.3 kg/m^3), the reading
+# that reproduces the thesis's wall-impact thresholds (REPRODUCTION.md, reading B). The other
+# reading, rho_f derived from V (rho_f = 4.77e-3 kg/m^3), is msg_configs/bv_derived_gas.yaml;
+# msg_configs/bv_thesis.yaml is this case with the thesis's drag-only model and wall at r/a = 0.99
+# (Figs. 5-4 to 5-9; what `make run` shows).
+# real_time_factor 0.01: a BV particle lives ~55 ms of simulated time, ~5 s on screen.
 particle_sim:
   ros__parameters:
     chamber: bv
@@ -25,7 +25,7 @@ particle_sim:
       flow: viscous
     gas:
       viscosity: 3.0e-5
-      density: 0.0
+      density: 0.3
     particle:
       diameter: 25.0e-6
       density_ratio: 100.0
@@ -43,7 +43,7 @@ particle_sim:
     max_step: 1.0e-4
     tolerance: 1.0e-8
     publish_rate: 30.0
-    real_time_factor: 1.0
+    real_time_factor: 0.01
     max_particles: 200000
     max_request_count: 100000
     trail_length: 50

@@ -2,7 +2,8 @@
 # reference values, the SRM gas (reading B, gas.density: 0.3 kg/m^3: the reading that reproduces
 # the thesis's wall-impact thresholds, see REPRODUCTION.md), Stokes drag only (thesis §5.1: "we
 # will only consider drag in subsequent analysis"), and "reaching the wall" at r/a = 0.99 (the
-# no-slip layer of eq. 3.27 stops heavy particles just short of r = a).
+# no-slip layer of eq. 3.27 stops heavy particles just short of r = a). `make run` shows this case;
+# msg_configs/bv_reference.yaml is the same gas with every force of chapter 2.
 #   particle-sim run --params msg_configs/bv_thesis.yaml --request msg_configs/demo_requests/fig5-4_r0.1.yaml --until-done
 particle_sim:
   ros__parameters:
@@ -37,7 +38,7 @@ particle_sim:
     max_step: 1.0e-4
     tolerance: 1.0e-8
     publish_rate: 30.0
-    real_time_factor: 1.0
+    real_time_factor: 0.01
     max_particles: 200000
     max_request_count: 100000
     trail_length: 50

@@ -38,7 +38,7 @@ particle_sim:
     max_step: 1.0e-4
     tolerance: 1.0e-8
     publish_rate: 30.0
-    real_time_factor: 1.0
+    real_time_factor: 0.01
     max_particles: 200000
     max_request_count: 100000
     trail_length: 50

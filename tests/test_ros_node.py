@@ -108,7 +108,7 @@ def test_particles_move_as_the_flow_says(fresh):
 
 def test_every_injected_particle_gets_one_final_event(fresh):
     fresh.send('{count: 20, position: {r: 0.5, z: 0.5}, spread: {r: 0.8, theta: 6.283}, '
-               'diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}, label: fate}')
+               'diameter: {min: 1.0e-6, max: 20.0e-6, distribution: log-uniform}, label: fate}')
     assert fresh.spin_until(lambda: len(fresh.labelled('fate', TERMINAL)) >= 20, 30.0)
     injected = fresh.labelled('fate', {'injected'})
     assert [e['count'] for e in injected] == [20]

@@ -42,22 +42,30 @@ def test_sigterm_closes_the_recordings(colcon_install, ros_env, tmp_path):
 
 
 def test_demo_runs_the_fig_5_4_case(ros_env, tmp_path):
+    """`make run`'s job, shortened to 0.1 s of simulated time: on the thesis's scenario the 1 um
+    Fig. 5-4 particles exit and the 50 um ones reach the wall, from every start."""
     env = dict(ros_env)
     env.pop('ROS_DOMAIN_ID')  # the demo picks its own
     done = subprocess.run(
         [sys.executable, '-m', 'particle_sim.cli.main', 'demo', '--real-time-factor', '0.25',
-         '--out', str(tmp_path)], env=env, capture_output=True, text=True, timeout=120,
-        cwd=REPO)
+         '--max-sim-time', '0.1', '--out', str(tmp_path)], env=env, capture_output=True,
+        text=True, timeout=120, cwd=REPO)
     assert done.returncode == 0, done.stdout + done.stderr
     out = done.stdout
-    assert 'injected 209' in out and 'still live 0' in out and 'confinement fraction' in out
-    assert out.count('fig5-4 r/a=') == 9
+    assert 'msg_configs/bv_thesis.yaml' in out
+    # the four demo requests and one wave of the size spread (at 0.05 s)
+    assert 'injected 409' in out and 'confinement fraction' in out
+    rows = [line.split() for line in out.splitlines() if 'fig5-4 r/a=' in line]
+    fates = {(row[1], row[2]): row[3] for row in rows}
+    for start in ('r/a=0.1', 'r/a=0.5', 'r/a=0.9'):
+        assert fates[(start, '1.0')] == 'exit' and fates[(start, '50.0')] == 'wall_impact'
+    assert out.count('(as the thesis:') == 2 and 'NOT as' not in out
     (run_dir,) = tmp_path.iterdir()
     assert is_complete(run_dir / 'run.mcap') and f'rerun {run_dir / "run.rrd"}' in out
     topics = [topic for topic, *_ in iter_messages(run_dir / 'run.mcap')]
-    assert topics.count('/particle_sim/inject') == 4  # every request, as received
-    # the demo's 4 requests are applied over more than one tick (the request budget): the bag
+    assert topics.count('/particle_sim/inject') == 5  # every request, as received
+    # the demo's requests are applied over more than one tick (the request budget): the bag
     # still re-runs exactly, from the `injected` events
     report = resimulate(run_dir / 'run.mcap')
-    assert report.ok and report.requests == 4 and report.max_deviation == 0.0, \
+    assert report.ok and report.requests == 5 and report.max_deviation == 0.0, \
         report.mismatches[:3]

@@ -1,16 +1,21 @@
-"""`particle-sim demo` (what `make run` runs): the node on the BV reference case, the thesis
-Fig. 5-4 particles injected over ROS, a summary, and the recordings of the run.
+"""`particle-sim demo` (what `make run` runs): the node on the thesis's BV case
+(`msg_configs/bv_thesis.yaml`: SRM gas, drag only, wall at r/a = 0.99, the scenario that
+reproduces the thesis), the Fig. 5-4 particles and a 1-50 um spread injected over ROS, a summary
+that checks Fig. 5-4's outcome (50 um reach the wall, 1 um exit), and the recordings of the run.
 
 The node runs as its own process, as `ros2 run` starts it, on localhost discovery and a random
-ROS_DOMAIN_ID (so it neither meets nor disturbs other graphs). The BV reference run lasts about
-0.07 s of simulated time, so the default real-time factor 0.02 stretches it to a few seconds of
-wall time, slow enough to watch in RViz or Rerun while it runs.
+ROS_DOMAIN_ID (so it neither meets nor disturbs other graphs), at the file's real-time factor
+(0.01: the Fig. 5-4 particles end within 0.2 s of simulated time, 20 s on screen). A new wave of
+the size spread is injected every `--wave-period` simulated seconds, so the chamber is never
+empty while the demo runs; it stops at `--max-sim-time` (near-critical sizes spiral for up to
+~2 s and are reported as still live) or when every particle has ended.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import random
 import signal
@@ -21,25 +26,32 @@ from collections import Counter
 from datetime import datetime
 from pathlib import Path
 
+import yaml
+
 from .inject_cmd import publish_requests
 
 REPO = Path(__file__).resolve().parents[2]
-PARAMS = 'bv_reference.yaml'
+PARAMS = 'bv_thesis.yaml'
 NODE = 'particle_sim'
 TERMINAL = ('wall_impact', 'headwall', 'exit', 'invalid')
+WAVE_REQUEST = 'size_spread.yaml'  # re-injected, relabelled, every wave period
+THESIS_FIG_5_4 = {1e-6: 'exit', 50e-6: 'wall_impact'}  # the outcome the thesis's figure shows
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
-        'demo', help='run the node on the BV reference case with the Fig. 5-4 particles',
-        description='Start the node on msg_configs/bv_reference.yaml, inject the thesis Fig. 5-4 '
-        'particles (1, 25, 50 um from r/a = 0.1, 0.5, 0.9) and a log-uniform 1-50 um spread, '
-        'run until every particle is done, and record the run to MCAP and Rerun.')
-    p.add_argument('--real-time-factor', type=float, default=0.02,
-                   help='simulated seconds per wall second (default 0.02)')
-    p.add_argument('--max-sim-time', type=float, default=0.5, metavar='S',
+        'demo', help="run the node on the thesis's BV case with the Fig. 5-4 particles",
+        description=f'Start the node on msg_configs/{PARAMS} (SRM gas, drag only, wall at '
+        'r/a = 0.99), inject the thesis Fig. 5-4 particles (1, 25, 50 um from r/a = 0.1, 0.5, '
+        '0.9) and waves of a log-uniform 1-50 um spread, and record the run to MCAP and Rerun.')
+    p.add_argument('--real-time-factor', type=float, default=None,
+                   help='simulated seconds per wall second (default: the file\'s, 0.01)')
+    p.add_argument('--max-sim-time', type=float, default=0.25, metavar='S',
                    help='stop this much simulated time after the first injection '
-                   '(default 0.5 s)')
+                   '(default 0.25 s)')
+    p.add_argument('--wave-period', type=float, default=0.05, metavar='S',
+                   help='inject another size spread every S simulated seconds, up to one '
+                   'period before the end (default 0.05 s; 0 = once)')
     p.add_argument('--timeout', type=float, default=120.0, metavar='S',
                    help='stop after this much wall time (default 120 s)')
     p.add_argument('--out', type=Path, default=Path('runs'),
@@ -134,16 +146,20 @@ def run(args: argparse.Namespace) -> int:
 
     domain = random.randint(1, 100)
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain))
-    ros_args = ['--ros-args', '--params-file', str(config_path(PARAMS)),
-                '-p', f'real_time_factor:={float(args.real_time_factor)!r}']
+    params_file = config_path(PARAMS)
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    rtf = yaml.safe_load(params_file.read_text())[NODE]['ros__parameters']['real_time_factor']
+    if args.real_time_factor is not None:
+        rtf = float(args.real_time_factor)
+        ros_args += ['-p', f'real_time_factor:={rtf!r}']
     run_dir = None
     if not args.no_record:
         run_dir = (args.out / datetime.now().strftime('%Y%m%d-%H%M%S')).resolve()
         run_dir.mkdir(parents=True, exist_ok=True)
         ros_args += ['-p', f'record.mcap:={run_dir / "run.mcap"}',
                      '-p', f'record.rrd:={run_dir / "run.rrd"}']
-    print(f'starting the node (ROS_DOMAIN_ID={domain}, localhost only, real-time factor '
-          f'{args.real_time_factor})')
+    print(f'starting the node on {params_file} (ROS_DOMAIN_ID={domain}, localhost only, '
+          f'real-time factor {rtf})')
     proc = subprocess.Popen(node_command() + ros_args)
     rclpy.init()
     try:
@@ -156,23 +172,55 @@ def run(args: argparse.Namespace) -> int:
             print('the node did not come up within 30 s', file=sys.stderr)
             return 1
         print('injected ' + ', '.join(p.name for p in requests))
+        sent = len(requests)
+        waves, done_waves = _waves(args.wave_period, args.max_sim_time), 0
         deadline = time.monotonic() + args.timeout
         while proc.poll() is None and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
-            if watcher.answered == len(requests) and (
-                    watcher.done >= watcher.injected or watcher.elapsed >= args.max_sim_time):
+            if (done_waves < len(waves) and watcher.t_first is not None
+                    and watcher.elapsed >= waves[done_waves]):
+                done_waves += 1
+                publish_requests(node, publisher, [_wave_request(done_waves)], wait=5.0)
+                sent += 1
+            if watcher.answered == sent and (
+                    watcher.done >= watcher.injected and done_waves == len(waves)
+                    or watcher.elapsed >= args.max_sim_time):
                 break
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
         _stop(proc)
-    _summary(watcher, run_dir)
+    _summary(watcher, params_file, run_dir)
     return 0 if proc.returncode == 0 else 1
 
 
-def _summary(w: _Watcher, run_dir: Path | None) -> None:
+def _waves(period: float, end: float) -> list[float]:
+    """Simulated times after the first injection at which another size spread goes in."""
+    if period <= 0:
+        return []
+    return [k * period for k in range(1, math.ceil(end / period)) if k * period <= end - period]
+
+
+def _wave_request(wave: int) -> str:
+    request = yaml.safe_load(config_path('demo_requests', WAVE_REQUEST).read_text())
+    request['label'] = f'{request["label"]} wave {wave}'
+    return json.dumps(request)
+
+
+def _fig_5_4_verdict(fig: list[dict]) -> str:
+    """Whether the Fig. 5-4 sizes the thesis draws with a clear fate end as it shows."""
+    lines = []
+    for diameter, fate in THESIS_FIG_5_4.items():
+        rows = [e for e in fig if math.isclose(e['diameter'], diameter)]
+        ok = len(rows) == 3 and all(e['type'] == fate for e in rows)
+        lines.append(f'{1e6 * diameter:.0f} um: {", ".join(e["type"] for e in rows) or "none"}'
+                     f' ({"as" if ok else "NOT as"} the thesis: {fate} from every start)')
+    return '; '.join(lines)
+
+
+def _summary(w: _Watcher, params_file: Path, run_dir: Path | None) -> None:
     exits, wall = w.outcomes['exit'], w.outcomes['wall_impact']
-    print(f'\nsimulated {w.elapsed:.4f} s after the first injection')
+    print(f'\nscenario {params_file}: simulated {w.elapsed:.4f} s after the first injection')
     print(f'injected {w.injected}, wall impacts {wall}, exits {exits}, headwall '
           f'{w.outcomes["headwall"]}, still live {w.injected - w.done}'
           + (f', rejected requests {len(w.rejected)}' if w.rejected else ''))
@@ -183,6 +231,7 @@ def _summary(w: _Watcher, run_dir: Path | None) -> None:
         for e in sorted(w.fig, key=lambda e: (e['label'], e['diameter'])):
             print(f'{"":20} {e["label"]:17} {1e6 * e["diameter"]:6.1f}  {e["type"]:12} '
                   f'{e["t"]:7.4f} {e["r_over_a"]:6.3f} {e["z_over_a"]:6.3f}')
+        print(f'Fig. 5-4 check: {_fig_5_4_verdict(w.fig)}')
     if run_dir is not None:
         print(f'\nrecordings in {run_dir}:')
         for name in ('run.rrd', 'run.mcap'):

@@ -84,7 +84,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
        '1/|grad u| (0 = none: the error control sets the step)', '', 0.0, 1.0, runtime=True),
     _p('publish_rate', 30.0, 'tick and PointCloud2 publication rate', 'Hz', 0.1, 1000.0,
        runtime=True),
-    _p('real_time_factor', 1.0, 'simulated seconds per wall-clock second', '', 1e-9, 1e3,
+    _p('real_time_factor', 0.01, 'simulated seconds per wall-clock second (slow motion: a BV '
+       'particle lives ~55 ms of simulated time, ~5 s on screen at 0.01)', '', 1e-9, 1e3,
        runtime=True),
     _p('max_particles', 200000, 'cap on live particles', '', 1, 10_000_000, runtime=True),
     _p('max_request_count', 100000, 'cap on particles per injection request', '', 1, 10_000_000,
@@ -96,7 +97,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _p('frame_id', 'chamber', 'frame of published positions'),
     _p('seed', 0, 'random seed for injection jitter', '', 0, 2**31 - 1),
     _p('record.mcap', '', 'MCAP output path; empty = off'),
-    _p('record.rrd', '', 'Rerun .rrd output path; empty = off'),
+    _p('record.rrd', '', 'Rerun .rrd output path, or the rerun+http://HOST:PORT/proxy URL of a '
+       'running viewer to stream to; empty = off'),
+    _p('record.web_port', 0, "serve Rerun's web viewer on http://localhost:PORT (its gRPC stream "
+       'on PORT + 1); 0 = off', '', 0, 65534),
 )
 
 SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}

@@ -1,8 +1,10 @@
-"""Rerun recording (``.rrd``) of a run, and conversion of a run's MCAP bag into one.
+"""Rerun recording (``.rrd`` file, or a live stream to a viewer) of a run, and conversion of a
+run's MCAP bag into one.
 
 Entities (chamber frame, metres; timeline ``sim_time``, a duration in seconds):
 
 - ``chamber``: static wireframe (LineStrips3D): rings at z = 0, L and between, axial lines.
+- ``legend/diameter``: static colour scale beside the chamber (swatches 1-100 um, labelled).
 - ``world/particles``: Points3D of the live particles, with a ``particle_id`` component.
 - ``world/trails``: LineStrips3D, recent positions of (some) particles.
 - ``world/wall_impacts``: Points3D, every wall impact so far (the thesis's "hot spots").
@@ -13,12 +15,24 @@ points are drawn with a display radius in UI points that grows with log10(diamet
 at 1 um to 4 pt at 100 um. Colour: diameter on a log10 viridis map fixed from 1 um (dark) to
 100 um (yellow), so a colour means the same size in every frame and every run; or, with
 ``colour_by='id'``, a fixed colour per particle id.
+
+Blueprint (what the viewer opens on): the 3D view framing the whole chamber from outside, its
+axis upright, the colour scale beside it and the three series to the right. The viewer opens a
+file at its last frame; the file ends with a second blueprint that selects the window of
+simulated time around the frame with the most live particles (the blue band of the time panel)
+and loops over it in slow motion (``FOCUS_PLAYBACK``) when the user presses play, so the busiest
+moment of a run whose particles have all left is one click away. (Rerun 0.41's blueprint cannot
+set the time cursor itself.)
+
+Destination: a path writes a file; a ``rerun+http://HOST:PORT/proxy`` URL streams to a running
+viewer or ``rerun --serve-grpc`` server (watch live); ``serve_web`` serves the web viewer.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import urllib.parse
 import uuid
 from collections import deque
 from collections.abc import Sequence
@@ -43,6 +57,12 @@ _VIRIDIS = np.array(
     dtype=float,
 )  # fmt: skip
 _CHAMBER_COLOUR = (160, 160, 170)
+_TRAIL_COLOUR = (170, 175, 230, 90)  # faint: trails show paths without hiding the particles
+_LEGEND_DIAMETERS = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4)  # m
+_LABEL_COLOUR = (230, 230, 230)
+FOCUS_WINDOW = 0.05  # s of simulated time the closing blueprint selects around the peak
+FOCUS_PLAYBACK = 0.01  # the viewer's playback speed over it (the node's default slow motion)
+URL_SCHEMES = ("rerun+http", "rerun+https", "rerun")
 _KINDS = {"bv": "bidirectional vortex chamber", "srm": "solid rocket motor chamber"}
 
 
@@ -73,6 +93,26 @@ def _display_radii(diameters: np.ndarray) -> np.ndarray:
     return rr.Radius.ui_points(lo + (hi - lo) * _log_scale(diameters))
 
 
+def is_viewer_url(destination: str) -> bool:
+    """Whether a record.rrd value names a viewer to stream to (rerun+http://HOST:PORT/proxy)."""
+    return urllib.parse.urlsplit(destination).scheme in URL_SCHEMES
+
+
+def _legend(stream: rr.RecordingStream, radius: float, length: float) -> None:
+    """The diameter colour scale: swatches in a column beside the chamber, labelled in light
+    grey (a label takes its point's colour, and dark viridis is unreadable on black)."""
+    d = np.array(_LEGEND_DIAMETERS)
+    z = np.linspace(0.15, 0.55, len(d)) * length
+    at = np.column_stack([np.full(len(d), 1.9 * radius), np.zeros(len(d)), z])
+    stream.log("legend/diameter", rr.Points3D(at, colors=diameter_colours(d),
+                                              radii=rr.Radius.ui_points(6.0)), static=True)
+    labels = [f"{1e6 * x:g} um" for x in d] + ["diameter"]
+    at = np.vstack([at + [0.45 * radius, 0.0, 0.0], [2.1 * radius, 0.0, 0.66 * length]])
+    stream.log("legend/labels", rr.Points3D(at, colors=_LABEL_COLOUR,
+                                            radii=rr.Radius.ui_points(0.1), labels=labels,
+                                            show_labels=True), static=True)
+
+
 def _chamber_strips(radius: float, length: float, rings: int = 4, lines: int = 8) -> list:
     theta = np.linspace(0.0, 2 * np.pi, 73)
     circle = np.stack([radius * np.cos(theta), radius * np.sin(theta)], axis=1)
@@ -93,6 +133,10 @@ class RerunRecorder:
     ``chamber_radius`` and ``chamber_length`` in m; ``kind`` is ``'bv'`` or ``'srm'``. Every
     ``log_*`` call takes the simulation time ``t`` (s) and stamps its data with it on the
     ``sim_time`` timeline of this recorder's stream. Calls after :meth:`close` are ignored.
+
+    ``path`` is a file path, a viewer URL (:func:`is_viewer_url`) or empty; ``serve_web`` (a
+    port, 0 = off) also serves Rerun's web viewer on http://localhost:PORT, fed by a gRPC server
+    on PORT + 1 (both on 127.0.0.1: forward the ports to watch from another machine).
     """
 
     def __init__(
@@ -103,18 +147,35 @@ class RerunRecorder:
         chamber_length: float,
         kind: str,
         recording_id: str | None = None,
+        serve_web: int = 0,
     ) -> None:
         if kind not in _KINDS:
             raise ValueError(f"kind must be one of {sorted(_KINDS)}: {kind!r}")
         self.path = os.fspath(path)
+        self._view = (kind, chamber_radius, chamber_length)
         self._stream = rr.RecordingStream(
             application_id="particle_sim", recording_id=recording_id or str(uuid.uuid4())
         )
+        self._is_file = bool(self.path) and not is_viewer_url(self.path)
+        sinks: list[Any] = []
+        if self._is_file:
+            sinks.append(rr.FileSink(self.path))
+        elif self.path:
+            sinks.append(rr.GrpcSink(self.path))
+        if serve_web:
+            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=serve_web + 1))
+        if not sinks:
+            raise ValueError("RerunRecorder: neither a path nor serve_web given")
+        blueprint = _blueprint(*self._view, live=len(sinks) > self._is_file)
         try:
-            self._stream.save(self.path, default_blueprint=_blueprint(kind))
-        except RuntimeError as exc:
-            raise RecordingError(self.path, str(exc)) from exc
+            self._stream.set_sinks(*sinks, default_blueprint=blueprint)
+            if serve_web:
+                rr.serve_web_viewer(web_port=serve_web, open_browser=False,
+                                    connect_to=f"rerun+http://127.0.0.1:{serve_web + 1}/proxy")
+        except (RuntimeError, ValueError, OSError) as exc:
+            raise RecordingError(self.path or f"web viewer :{serve_web}", str(exc)) from exc
         self._closed = False
+        self._peak = (0.0, 0)  # (t s, live count) of the frame with the most particles
         self._impact_positions = np.empty((0, 3), dtype=np.float32)
         self._impact_diameters = np.empty(0, dtype=np.float32)
         self._stream.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -129,6 +190,7 @@ class RerunRecorder:
             ),
             static=True,
         )
+        _legend(self._stream, chamber_radius, chamber_length)
 
     def _at(self, t: float) -> bool:
         """Set ``sim_time`` = t (s) on this stream; False once closed."""
@@ -153,6 +215,8 @@ class RerunRecorder:
             raise ValueError(f"colour_by must be 'diameter' or 'id': {colour_by!r}")
         if not self._at(t):
             return
+        if len(ids) > self._peak[1]:
+            self._peak = (float(t), len(ids))
         colours = diameter_colours(diameters) if colour_by == "diameter" else _id_colours(ids)
         points = rr.Points3D(positions, radii=_display_radii(diameters), colors=colours)
         if len(ids) == 0:  # an empty chamber: AnyValues refuses an empty batch
@@ -165,7 +229,9 @@ class RerunRecorder:
         """Trails at time t (s): one (K, 3) array of positions (m) per particle."""
         if self._at(t):
             self._stream.log(
-                "world/trails", rr.LineStrips3D(list(strips), radii=rr.Radius.ui_points(0.5))
+                "world/trails",
+                rr.LineStrips3D(list(strips), radii=rr.Radius.ui_points(0.5),
+                                colors=_TRAIL_COLOUR),
             )
 
     def log_impacts(self, t: float, positions: np.ndarray, diameters: np.ndarray) -> None:
@@ -221,11 +287,19 @@ class RerunRecorder:
                 columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
             )
 
+    @property
+    def peak(self) -> tuple[float, int]:
+        """(t s, count) of the logged frame with the most live particles so far."""
+        return self._peak
+
     def close(self) -> None:
-        """Flush everything to the file and disconnect. Idempotent."""
+        """End a file with the blueprint focused on the peak (module docstring), flush and
+        disconnect. Idempotent."""
         if self._closed:
             return
         self._closed = True
+        if self._is_file and self._peak[1]:
+            self._stream.send_blueprint(_blueprint(*self._view, focus=self._peak[0]))
         self._stream.flush()
         self._stream.disconnect()
 
@@ -236,11 +310,27 @@ class RerunRecorder:
         self.close()
 
 
-def _blueprint(kind: str) -> rrb.Blueprint:
+def _blueprint(kind: str, radius: float, length: float, *, live: bool = False,
+               focus: float | None = None) -> rrb.Blueprint:
+    """The layout (module docstring). The eye looks at the chamber's middle from outside, far
+    enough back (1.45 L, slightly above) for the whole length and the legend to fit; ``live``
+    follows the newest data; ``focus`` (s) selects FOCUS_WINDOW around that time and loops it."""
+    distance = 1.45 * max(length, 4 * radius)
+    eye = rrb.EyeControls3D(position=(0.8 * distance, -0.6 * distance, 0.7 * length),
+                            look_target=(0.0, 0.0, 0.45 * length), eye_up=(0.0, 0.0, 1.0))
+    time_panel = rrb.TimePanel(timeline="sim_time", state="collapsed",
+                               play_state="following" if live else None)
+    if focus is not None:
+        lo = max(focus - FOCUS_WINDOW / 2, 0.0)
+        window = rr.encodings.AbsoluteTimeRange(min=int(lo * 1e9),
+                                                max=int((lo + FOCUS_WINDOW) * 1e9))
+        time_panel = rrb.TimePanel(timeline="sim_time", state="collapsed", time_selection=window,
+                                   loop_mode="selection", playback_speed=FOCUS_PLAYBACK)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(
-                name=_KINDS[kind], origin="/", contents=["/world/**", "/chamber/**"]
+                name=_KINDS[kind], origin="/",
+                contents=["/world/**", "/chamber/**", "/legend/**"], eye_controls=eye,
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="live particles", origin="/stats/live"),
@@ -249,7 +339,9 @@ def _blueprint(kind: str) -> rrb.Blueprint:
             ),
             column_shares=[3, 1],
         ),
-        rrb.TimePanel(timeline="sim_time"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        time_panel,
     )
 
 

@@ -345,6 +345,13 @@ class Trails:
         valid = self.filled[None, :] > ages[:, None]
         return np.stack([self.pos[older][valid], self.pos[newer][valid]], axis=1).reshape(-1, 3)
 
+    def strips(self, limit: int) -> list[np.ndarray]:
+        """Polylines (k, 3) m, oldest point first, of at most `limit` of the tracked particles
+        (those with two points or more)."""
+        order = (self.head - 1 - np.arange(self.length)[::-1]) % self.length
+        pos = self.pos[order]
+        return [pos[self.length - f:, i] for i, f in enumerate(self.filled[:limit]) if f > 1]
+
     def marker(self, radius: float) -> MarkerSpec:
         return MarkerSpec('trails', LINE_LIST, self.segments(), (0.002 * radius, 0.0, 0.0),
                           (0.8, 0.8, 0.8, 0.5))

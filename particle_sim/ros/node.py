@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import time
 from collections import Counter, deque
 from typing import Any
@@ -91,6 +92,10 @@ LOG_BURST = 10
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 DIAGNOSTICS_PERIOD = 1.0  # s
+# Wall-clock seconds a particle's end point stays in the `fates` markers, so that a particle that
+# ends within its first tick (never in a published cloud) is still seen where it went.
+FATE_MARKER_S = 1.0
+RRD_TRAILS = 100  # trails in the Rerun recording (of the markers' MAX_TRAILS): 1.2 MB/s at 10 Hz
 # The recorder compresses each chunk in the tick; at 100k particles (3.2 MB a frame, 30 Hz) zstd
 # takes the 99th-percentile tick past the period, lz4 does not (bench/node.py).
 MCAP_COMPRESSION = 'lz4'
@@ -139,6 +144,7 @@ class ParticleSimNode(Node):
         self._queue: deque[tuple[str, str, Any]] = deque()
         self._impacts = np.zeros((0, 3))
         self._impact_diameters = np.zeros(0)
+        self._fates: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # wall s, (k,3), (k,)
         self._trails = messages.Trails(params['trail_length'])
         self._tick_ms: deque[float] = deque(maxlen=TICK_WINDOW)
         self._tick_steps: deque[tuple[int, int]] = deque(maxlen=TICK_WINDOW)  # accepted, rejected
@@ -203,12 +209,17 @@ class ParticleSimNode(Node):
                     for name, value in params.items()}
             mcap = McapRecorder(params['record.mcap'], compression=MCAP_COMPRESSION,
                                 metadata={'particle_sim.parameters': meta})
-        if params['record.rrd']:
+        if params['record.rrd'] or params['record.web_port']:
             from ..recording.rerun_recorder import RerunRecorder
 
             sc = self.sim.scenario
+            port = params['record.web_port']
             rrd = RerunRecorder(params['record.rrd'], chamber_radius=sc.radius,
-                                chamber_length=sc.length, kind=sc.kind)
+                                chamber_length=sc.length, kind=sc.kind, serve_web=port)
+            if port:
+                self.get_logger().info(
+                    f'Rerun web viewer on http://localhost:{port} (or: rerun '
+                    f'rerun+http://127.0.0.1:{port + 1}/proxy)')
         return mcap, rrd
 
     def _record_topic(self, topic: str, type_name: str, *qos: QoSProfile) -> None:
@@ -309,16 +320,21 @@ class ParticleSimNode(Node):
         ps = self.sim.particles
         radius = self.sim.scenario.radius
         cap = self._param('markers.max_particles')
+        while self._fates and time.monotonic() - self._fates[0][0] > FATE_MARKER_S:
+            self._fates.popleft()
+        ended = [f[1] for f in self._fates] or [np.zeros((0, 3))]
+        ended_d = [f[2] for f in self._fates] or [np.zeros(0)]
         specs = [messages.sphere_list('particles', ps.state[:3, :ps.n].T, ps.diameter[:ps.n],
                                       cap, radius),
                  messages.sphere_list('wall_impacts', self._impacts, self._impact_diameters,
+                                      cap, radius),
+                 messages.sphere_list('fates', np.concatenate(ended), np.concatenate(ended_d),
                                       cap, radius)]
         if self._param('trail_length') > 1:
             specs.append(self._trails.marker(radius))
         self._send(self._pub_markers, messages.marker_array(specs, stamp, self.frame_id))
         if self._rrd is not None and self._param('trail_length') > 1:
-            seg = self._trails.segments().reshape(-1, 2, 3)
-            self._rrd.log_trails(self.sim.t, list(seg))
+            self._rrd.log_trails(self.sim.t, self._trails.strips(RRD_TRAILS))
 
     def _publish_diagnostics(self, stamp: int) -> None:
         ticks = np.array(self._tick_ms) if self._tick_ms else np.zeros(1)
@@ -380,6 +396,9 @@ class ParticleSimNode(Node):
         if batch.count(INVALID):
             self.get_logger().warning(f'{batch.count(INVALID)} particle(s) removed: non-finite '
                                       'state (invalid event)', throttle_duration_sec=1.0)
+        ended = batch.kind != INVALID
+        if ended.any():
+            self._fates.append((time.monotonic(), batch.state[ended, :3], batch.diameter[ended]))
         wall = batch.kind == WALL
         if wall.any():
             cap = max(self._param('markers.max_particles'), 1)
@@ -537,6 +556,7 @@ class ParticleSimNode(Node):
     def _forget_particles(self) -> None:
         self._impacts = np.zeros((0, 3))
         self._impact_diameters = np.zeros(0)
+        self._fates.clear()
         self._trails = messages.Trails(self._param('trail_length'))
         self._progress.clear()
         self._publish_chamber()
@@ -597,13 +617,18 @@ def main(args: list[str] | None = None) -> None:
     rclpy's default signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends
     `spin` with ExternalShutdownException, or with an error from the callback that was running
     (its publish fails on the shut-down context); the recorders are closed either way.
+    rclpy's handler also calls the Python handler it replaced: Python's default for SIGINT
+    raises KeyboardInterrupt at whatever line runs, e.g. between publishing an event and
+    recording it (the bag would lack a message a subscriber saw), so SIGINT's Python handler
+    is made a no-op and the shutdown arrives only through rclpy, at a call into it.
     """
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
     rclpy.init(args=args)
     node = None
     try:
         node = ParticleSimNode()
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except ParameterError as exc:
         rclpy.logging.get_logger('particle_sim').fatal(f'bad parameter {exc}')
