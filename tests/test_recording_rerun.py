@@ -24,10 +24,13 @@ ENTITIES = (
 )
 
 
-def rrd_entities(path: Path) -> dict[str, str]:
-    """`rerun rrd verify` must pass; returns entity -> its chunk lines of `rerun rrd print`."""
-    verify = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True)
-    assert verify.returncode == 0, verify.stdout + verify.stderr
+def rrd_entities(path: Path, verify: bool = True) -> dict[str, str]:
+    """`rerun rrd verify` must pass (unless not `verify`: a stream saved by a receiver that was
+    stopped has no footer); returns entity -> its chunk lines of `rerun rrd print`."""
+    if verify:
+        done = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True,
+                              text=True)
+        assert done.returncode == 0, done.stdout + done.stderr
     printed = subprocess.run([RERUN, "rrd", "print", str(path)], capture_output=True, text=True)
     assert printed.returncode == 0, printed.stderr
     entities: dict[str, str] = {}
@@ -99,3 +102,71 @@ def test_mcap_to_rrd_without_parameters_says_what_is_missing(tmp_path: Path) -> 
     McapRecorder(bag).close()
     with pytest.raises(ValueError, match="particle_sim.parameters"):
         mcap_to_rrd(bag, tmp_path / "bare.rrd")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_file_opens_on_the_whole_chamber_with_its_colour_scale(tmp_path: Path) -> None:
+    """The blueprint places the eye outside the chamber (1.45 L back), looking at its middle with
+    the axis up; the legend (swatches and labels) is logged beside it."""
+    path = tmp_path / "run.rrd"
+    with RerunRecorder(path, chamber_radius=0.1, chamber_length=0.5, kind="bv") as rec:
+        rec.log_particles(0.0, np.full((3, 3), 0.01), np.full(3, 1e-5), np.arange(3))
+    entities = rrd_entities(path)
+    assert "/legend/diameter" in entities and "/legend/labels" in entities
+    printed = subprocess.run([RERUN, "rrd", "print", "-vvv", str(path)], capture_output=True,
+                             text=True).stdout
+    eye = printed[printed.index("EyeControls3D:position"):]
+    assert "[0.0, 0.0, 1.0]" in eye  # eye_up: the chamber axis upright
+    assert "[0.0, 0.0, 0.225]" in eye  # look_target: the chamber's middle (0.45 L)
+    assert "[0.58, -0.435, 0.35]" in eye  # position: 0.725 m back, outside the 0.1 m wall
+
+
+def test_a_viewer_url_streams_the_run_to_another_process(tmp_path: Path, ros_env) -> None:
+    """`particle-sim run --rrd rerun+http://...` streams to a running Rerun server (here
+    `rerun --save`, which writes what it receives): a third process gets the particles."""
+    import signal
+    import sys
+    import time
+
+    from conftest import REPO
+
+    port, received = _free_port(), tmp_path / "received.rrd"
+    server = subprocess.Popen([RERUN, "--bind", "127.0.0.1", "--port", str(port), "--save",
+                               str(received)], stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while not received.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        run = subprocess.run(
+            [sys.executable, "-m", "particle_sim.cli.main", "run", "--params",
+             str(REPO / "msg_configs" / "bv_thesis.yaml"), "--request",
+             str(REPO / "msg_configs" / "demo_requests" / "fig5-4_r0.1.yaml"), "--duration",
+             "0.01", "--rrd", f"rerun+http://127.0.0.1:{port}/proxy"],
+            capture_output=True, text=True, timeout=120, env=ros_env)
+        assert run.returncode == 0, run.stdout + run.stderr
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.communicate(timeout=20)
+    entities = rrd_entities(received, verify=False)
+    assert "Points3D:positions" in entities["/world/particles"]
+    assert "/chamber" in entities and "/stats/live" in entities
+
+
+def test_serve_web_serves_the_web_viewer(tmp_path: Path) -> None:
+    import urllib.request
+
+    port = _free_port()
+    with RerunRecorder("", chamber_radius=0.1, chamber_length=0.5, kind="bv",
+                       serve_web=port) as rec:
+        rec.log_particles(0.0, np.zeros((3, 3)), np.full(3, 1e-5), np.arange(3))
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as page:
+            html = page.read().decode()
+    assert "rerun" in html.lower()

@@ -18,11 +18,10 @@ at 1 um to 4 pt at 100 um. Colour: diameter on a log10 viridis map fixed from 1 
 
 Blueprint (what the viewer opens on): the 3D view framing the whole chamber from outside, its
 axis upright, the colour scale beside it and the three series to the right. The viewer opens a
-file at its last frame; the file ends with a second blueprint that selects the window of
-simulated time around the frame with the most live particles (the blue band of the time panel)
-and loops over it in slow motion (``FOCUS_PLAYBACK``) when the user presses play, so the busiest
-moment of a run whose particles have all left is one click away. (Rerun 0.41's blueprint cannot
-set the time cursor itself.)
+file at its last frame (``make run`` ends with particles in the chamber); clicking the
+live-particles plot moves the time cursor there. (Rerun 0.41's blueprint cannot set the time
+cursor; a second blueprint sent at the end, e.g. to select the busiest window, makes the viewer
+open at the start of the recording instead, where the chamber is still empty.)
 
 Destination: a path writes a file; a ``rerun+http://HOST:PORT/proxy`` URL streams to a running
 viewer or ``rerun --serve-grpc`` server (watch live); ``serve_web`` serves the web viewer.
@@ -45,7 +44,8 @@ import rerun.blueprint as rrb
 from .mcap_reader import decode, iter_messages, read_metadata
 from .mcap_writer import RecordingError
 
-__all__ = ["RerunRecorder", "cloud_to_array", "diameter_colours", "mcap_to_rrd"]
+__all__ = ["RerunRecorder", "cloud_to_array", "diameter_colours", "is_viewer_url", "mcap_to_rrd",
+           "web_viewer_url"]
 
 D_RANGE = (1e-6, 1e-4)  # m, ends of the colour and size scales
 _UI_RADIUS = (1.5, 4.0)  # UI points at the ends of D_RANGE
@@ -59,9 +59,8 @@ _VIRIDIS = np.array(
 _CHAMBER_COLOUR = (160, 160, 170)
 _TRAIL_COLOUR = (170, 175, 230, 90)  # faint: trails show paths without hiding the particles
 _LEGEND_DIAMETERS = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4)  # m
-_LABEL_COLOUR = (230, 230, 230)
-FOCUS_WINDOW = 0.05  # s of simulated time the closing blueprint selects around the peak
-FOCUS_PLAYBACK = 0.01  # the viewer's playback speed over it (the node's default slow motion)
+_LABEL_COLOUR = (128, 128, 140)  # mid grey: readable on the dark native and light web themes
+MAX_TRAILS = 100  # trails recorded (the node's and mcap_to_rrd's): 1.2 MB/s of .rrd at 10 Hz
 URL_SCHEMES = ("rerun+http", "rerun+https", "rerun")
 _KINDS = {"bv": "bidirectional vortex chamber", "srm": "solid rocket motor chamber"}
 
@@ -93,14 +92,21 @@ def _display_radii(diameters: np.ndarray) -> np.ndarray:
     return rr.Radius.ui_points(lo + (hi - lo) * _log_scale(diameters))
 
 
+def web_viewer_url(port: int) -> str:
+    """The page of the web viewer served on `port` (RerunRecorder's serve_web), connected to
+    its stream."""
+    stream = urllib.parse.quote(f"rerun+http://127.0.0.1:{port + 1}/proxy", safe="")
+    return f"http://localhost:{port}/?url={stream}"
+
+
 def is_viewer_url(destination: str) -> bool:
     """Whether a record.rrd value names a viewer to stream to (rerun+http://HOST:PORT/proxy)."""
     return urllib.parse.urlsplit(destination).scheme in URL_SCHEMES
 
 
 def _legend(stream: rr.RecordingStream, radius: float, length: float) -> None:
-    """The diameter colour scale: swatches in a column beside the chamber, labelled in light
-    grey (a label takes its point's colour, and dark viridis is unreadable on black)."""
+    """The diameter colour scale: swatches in a column beside the chamber, labelled by a second
+    entity in mid grey (a label takes its point's colour, and dark viridis is unreadable)."""
     d = np.array(_LEGEND_DIAMETERS)
     z = np.linspace(0.15, 0.55, len(d)) * length
     at = np.column_stack([np.full(len(d), 1.9 * radius), np.zeros(len(d)), z])
@@ -139,6 +145,8 @@ class RerunRecorder:
     on PORT + 1 (both on 127.0.0.1: forward the ports to watch from another machine).
     """
 
+    max_trails = MAX_TRAILS  # trails worth logging per call (a caller may pass fewer)
+
     def __init__(
         self,
         path: str | os.PathLike[str],
@@ -170,12 +178,10 @@ class RerunRecorder:
         try:
             self._stream.set_sinks(*sinks, default_blueprint=blueprint)
             if serve_web:
-                rr.serve_web_viewer(web_port=serve_web, open_browser=False,
-                                    connect_to=f"rerun+http://127.0.0.1:{serve_web + 1}/proxy")
+                rr.serve_web_viewer(web_port=serve_web, open_browser=False)
         except (RuntimeError, ValueError, OSError) as exc:
             raise RecordingError(self.path or f"web viewer :{serve_web}", str(exc)) from exc
         self._closed = False
-        self._peak = (0.0, 0)  # (t s, live count) of the frame with the most particles
         self._impact_positions = np.empty((0, 3), dtype=np.float32)
         self._impact_diameters = np.empty(0, dtype=np.float32)
         self._stream.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -215,8 +221,6 @@ class RerunRecorder:
             raise ValueError(f"colour_by must be 'diameter' or 'id': {colour_by!r}")
         if not self._at(t):
             return
-        if len(ids) > self._peak[1]:
-            self._peak = (float(t), len(ids))
         colours = diameter_colours(diameters) if colour_by == "diameter" else _id_colours(ids)
         points = rr.Points3D(positions, radii=_display_radii(diameters), colors=colours)
         if len(ids) == 0:  # an empty chamber: AnyValues refuses an empty batch
@@ -287,19 +291,11 @@ class RerunRecorder:
                 columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
             )
 
-    @property
-    def peak(self) -> tuple[float, int]:
-        """(t s, count) of the logged frame with the most live particles so far."""
-        return self._peak
-
     def close(self) -> None:
-        """End a file with the blueprint focused on the peak (module docstring), flush and
-        disconnect. Idempotent."""
+        """Flush everything and disconnect. Idempotent."""
         if self._closed:
             return
         self._closed = True
-        if self._is_file and self._peak[1]:
-            self._stream.send_blueprint(_blueprint(*self._view, focus=self._peak[0]))
         self._stream.flush()
         self._stream.disconnect()
 
@@ -310,22 +306,15 @@ class RerunRecorder:
         self.close()
 
 
-def _blueprint(kind: str, radius: float, length: float, *, live: bool = False,
-               focus: float | None = None) -> rrb.Blueprint:
+def _blueprint(kind: str, radius: float, length: float, *, live: bool = False) -> rrb.Blueprint:
     """The layout (module docstring). The eye looks at the chamber's middle from outside, far
     enough back (1.45 L, slightly above) for the whole length and the legend to fit; ``live``
-    follows the newest data; ``focus`` (s) selects FOCUS_WINDOW around that time and loops it."""
+    follows the newest data."""
     distance = 1.45 * max(length, 4 * radius)
     eye = rrb.EyeControls3D(position=(0.8 * distance, -0.6 * distance, 0.7 * length),
                             look_target=(0.0, 0.0, 0.45 * length), eye_up=(0.0, 0.0, 1.0))
     time_panel = rrb.TimePanel(timeline="sim_time", state="collapsed",
                                play_state="following" if live else None)
-    if focus is not None:
-        lo = max(focus - FOCUS_WINDOW / 2, 0.0)
-        window = rr.encodings.AbsoluteTimeRange(min=int(lo * 1e9),
-                                                max=int((lo + FOCUS_WINDOW) * 1e9))
-        time_panel = rrb.TimePanel(timeline="sim_time", state="collapsed", time_selection=window,
-                                   loop_mode="selection", playback_speed=FOCUS_PLAYBACK)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(
@@ -417,7 +406,7 @@ def mcap_to_rrd(
     particles_topic: str = "/particle_sim/particles",
     events_topic: str = "/particle_sim/events",
     trail_length: int = 50,
-    max_trails: int = 200,
+    max_trails: int = MAX_TRAILS,
 ) -> int:
     """Convert a run's MCAP bag into our Rerun view; returns the number of particle frames.
 

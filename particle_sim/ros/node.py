@@ -95,7 +95,6 @@ DIAGNOSTICS_PERIOD = 1.0  # s
 # Wall-clock seconds a particle's end point stays in the `fates` markers, so that a particle that
 # ends within its first tick (never in a published cloud) is still seen where it went.
 FATE_MARKER_S = 1.0
-RRD_TRAILS = 100  # trails in the Rerun recording (of the markers' MAX_TRAILS): 1.2 MB/s at 10 Hz
 # The recorder compresses each chunk in the tick; at 100k particles (3.2 MB a frame, 30 Hz) zstd
 # takes the 99th-percentile tick past the period, lz4 does not (bench/node.py).
 MCAP_COMPRESSION = 'lz4'
@@ -210,7 +209,7 @@ class ParticleSimNode(Node):
             mcap = McapRecorder(params['record.mcap'], compression=MCAP_COMPRESSION,
                                 metadata={'particle_sim.parameters': meta})
         if params['record.rrd'] or params['record.web_port']:
-            from ..recording.rerun_recorder import RerunRecorder
+            from ..recording.rerun_recorder import RerunRecorder, web_viewer_url
 
             sc = self.sim.scenario
             port = params['record.web_port']
@@ -218,8 +217,8 @@ class ParticleSimNode(Node):
                                 chamber_length=sc.length, kind=sc.kind, serve_web=port)
             if port:
                 self.get_logger().info(
-                    f'Rerun web viewer on http://localhost:{port} (or: rerun '
-                    f'rerun+http://127.0.0.1:{port + 1}/proxy)')
+                    f'Rerun web viewer: open {web_viewer_url(port)} (or the native viewer: '
+                    f'rerun rerun+http://127.0.0.1:{port + 1}/proxy)')
         return mcap, rrd
 
     def _record_topic(self, topic: str, type_name: str, *qos: QoSProfile) -> None:
@@ -334,7 +333,7 @@ class ParticleSimNode(Node):
             specs.append(self._trails.marker(radius))
         self._send(self._pub_markers, messages.marker_array(specs, stamp, self.frame_id))
         if self._rrd is not None and self._param('trail_length') > 1:
-            self._rrd.log_trails(self.sim.t, self._trails.strips(RRD_TRAILS))
+            self._rrd.log_trails(self.sim.t, self._trails.strips(self._rrd.max_trails))
 
     def _publish_diagnostics(self, stamp: int) -> None:
         ticks = np.array(self._tick_ms) if self._tick_ms else np.zeros(1)
