@@ -128,8 +128,12 @@ def test_trails_follow_particles_by_id():
     seg = trails.segments().reshape(-1, 2, 3)
     assert len(seg) == 2 * 2  # two particles, (length - 1) segments each
     assert np.all(seg[:, 1, 0] - seg[:, 0, 0] == 10.0)  # each joins consecutive positions
+    strips = trails.strips(limit=5)  # the same paths as polylines, oldest point first
+    assert [s[:, 0].tolist() for s in strips] == [[10.0, 20.0, 30.0], [11.0, 21.0, 31.0]]
+    assert len(trails.strips(limit=1)) == 1
     trails.update(np.array([2, 5], np.uint32), np.zeros((3, 2)))  # 0 and 1 left
     assert sorted(trails.ids) == [2, 5] and len(trails.segments()) == 0
+    assert trails.strips(limit=5) == []  # one point each: no line yet
 
 
 def test_descriptors_carry_units_and_ranges():
