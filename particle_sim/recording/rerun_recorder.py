@@ -109,11 +109,12 @@ def _legend(stream: rr.RecordingStream, radius: float, length: float) -> None:
     entity in mid grey (a label takes its point's colour, and dark viridis is unreadable)."""
     d = np.array(_LEGEND_DIAMETERS)
     z = np.linspace(0.15, 0.55, len(d)) * length
-    at = np.column_stack([np.full(len(d), 1.9 * radius), np.zeros(len(d)), z])
+    x = max(1.9 * radius, 0.25 * length)  # clear of a slender chamber (SRM: L = 20 a) too
+    at = np.column_stack([np.full(len(d), x), np.zeros(len(d)), z])
     stream.log("legend/diameter", rr.Points3D(at, colors=diameter_colours(d),
                                               radii=rr.Radius.ui_points(6.0)), static=True)
     labels = [f"{1e6 * x:g} um" for x in d] + ["diameter"]
-    at = np.vstack([at + [0.45 * radius, 0.0, 0.0], [2.1 * radius, 0.0, 0.66 * length]])
+    at = np.vstack([at + [0.24 * x, 0.0, 0.0], [1.1 * x, 0.0, 0.66 * length]])
     stream.log("legend/labels", rr.Points3D(at, colors=_LABEL_COLOUR,
                                             radii=rr.Radius.ui_points(0.1), labels=labels,
                                             show_labels=True), static=True)
