@@ -11,9 +11,19 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import demo_cmd, inject_cmd, node_cmd, replay_cmd, run_cmd, study_cmd
+from . import (
+    demo_cmd,
+    inject_cmd,
+    node_cmd,
+    replay_cmd,
+    run_cmd,
+    study_cmd,
+    sweep_cmd,
+    threshold_cmd,
+)
 
-SUBCOMMANDS = (node_cmd, run_cmd, inject_cmd, study_cmd, demo_cmd, replay_cmd)
+SUBCOMMANDS = (node_cmd, run_cmd, inject_cmd, study_cmd, demo_cmd, replay_cmd, sweep_cmd,
+               threshold_cmd)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -213,15 +213,15 @@ def run(args: argparse.Namespace) -> int:
 
     with tqdm(total=end, unit='s(sim)', file=sys.stderr, disable=None, leave=False) as bar:
         outputs.frame(counts)
-        while sim.t < end * (1 - 1e-12) and not (args.until_done and sim.particles.n == 0):
-            dt = min(every, end - sim.t)
-            batch = sim.advance(dt)
-            for kind, name in EVENT_TYPES.items():
-                counts[name] += batch.count(kind)
+        before = sim.t
+        for batch in sim.run(end, every, args.until_done):
+            for name, k in batch.counts().items():
+                counts[name] += k
             fate_steps.append(batch.steps)
             outputs.particle_events(batch)
             outputs.frame(counts)
-            bar.update(dt)
+            bar.update(sim.t - before)
+            before = sim.t
     written = outputs.close()
     left = sim.particles.n
     wall = counts['wall_impact']

@@ -42,6 +42,10 @@ class EventBatch:
     def count(self, kind: int) -> int:
         return int(np.count_nonzero(self.kind == kind))
 
+    def counts(self) -> dict[str, int]:
+        """Events by type name (every EVENT_TYPES name, zeros included)."""
+        return {name: self.count(kind) for kind, name in EVENT_TYPES.items()}
+
     def to_dicts(self) -> list[dict]:
         """JSON-ready dicts with the SPEC §6 fields: type, id, t, x, y, z, r_over_a, z_over_a,
         diameter, label, steps (accepted tracer steps), plus vx, vy, vz (m/s), density (kg/m^3)

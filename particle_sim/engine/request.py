@@ -203,6 +203,13 @@ def parse_request(text: str | bytes, defaults: RequestDefaults) -> InjectionRequ
     )
 
 
+def load_document(text: str | bytes) -> Any:
+    """Plain data from YAML or JSON text under the request rules (YAML 1.2 numbers, no aliases
+    or duplicate keys, the size and depth limits), for files that embed a request; raises
+    RequestError('', reason) if refused."""
+    return _load(text)
+
+
 def request_to_dict(req: InjectionRequest) -> dict[str, Any]:
     """The normalised, JSON-serialisable form of a request; `parse_request` reads it back equal."""
     out: dict[str, Any] = {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,14 @@ def make_flow(sc: Scenario) -> AxisymmetricFlow:
     if sc.kind == 'bv':
         return BidirectionalVortex(p['bv.kappa'], p['bv.vortex_reynolds'])
     return SolidRocketMotor(p['srm.epsilon'], p['srm.flow'])
+
+
+def request_defaults(sc: Scenario) -> RequestDefaults:
+    """Limits and defaults for parsing injection requests in the chamber of `sc`."""
+    return RequestDefaults(
+        diameter=sc['particle.diameter'], density_ratio=sc['particle.density_ratio'],
+        max_count=sc['max_request_count'], chamber_radius=sc.radius,
+        chamber_length_ratio=sc.length_ratio)
 
 
 class Simulation:
@@ -74,11 +83,7 @@ class Simulation:
 
     def request_defaults(self) -> RequestDefaults:
         """Limits and defaults for parsing injection requests in this chamber."""
-        sc = self.scenario
-        return RequestDefaults(
-            diameter=sc['particle.diameter'], density_ratio=sc['particle.density_ratio'],
-            max_count=sc['max_request_count'], chamber_radius=sc.radius,
-            chamber_length_ratio=sc.length_ratio)
+        return request_defaults(self.scenario)
 
     def inject(self, request: InjectionRequest) -> np.ndarray:
         """Add the particles of a parsed request at the current time; returns their ids."""
@@ -153,6 +158,12 @@ class Simulation:
         ps.remove(done)
         self.t += dt
         return batch
+
+    def run(self, end: float, every: float, until_done: bool = False) -> Iterator[EventBatch]:
+        """Advance in intervals of `every` (s) up to simulation time `end` (s), or with
+        `until_done` until no particle is left first; yields each interval's events."""
+        while self.t < end * (1 - 1e-12) and not (until_done and self.particles.n == 0):
+            yield self.advance(min(every, end - self.t))
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) the tracer kernels now, on a throwaway copy,

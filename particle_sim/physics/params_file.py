@@ -63,7 +63,7 @@ def read_params_file(path: str | Path) -> dict[str, Any]:
         flat.update(flatten(body['ros__parameters']))
     if not found:
         raise ParameterError('--params', f'{path}: no "{NODE_NAME}:" section')
-    return {name: _checked(name, value) for name, value in flat.items()}
+    return {name: check_file_value(name, value) for name, value in flat.items()}
 
 
 def parse_set(assignment: str) -> tuple[str, Any]:
@@ -76,12 +76,13 @@ def parse_set(assignment: str) -> tuple[str, Any]:
         value = yaml.safe_load(raw) if raw.strip() else ''
     except yaml.YAMLError as exc:
         raise ParameterError(name, f'cannot parse value {raw!r}: {exc}') from exc
-    return name, _checked(name, value)
+    return name, check_file_value(name, value)
 
 
-def _checked(name: str, value: Any) -> Any:
-    """check_value, reading a float literal that PyYAML left a string (it reads 1e-6, with no
-    dot, as a string) as the number it is for a floating-point parameter."""
+def check_file_value(name: str, value: Any) -> Any:
+    """check_value for a value read from YAML, reading a float literal that PyYAML left a
+    string (it reads 1e-6, with no dot, as a string) as the number it is for a floating-point
+    parameter."""
     spec = SPECS.get(name)
     if isinstance(value, str) and spec is not None and isinstance(spec.default, float):
         try:

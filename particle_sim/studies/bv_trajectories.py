@@ -24,7 +24,7 @@ from .common import (
     save,
     stack_columns,
 )
-from .sweeps import run_sweep, select, threshold_diameter
+from .sweeps import critical_diameters, run_sweep, select, threshold_diameter
 
 DIAMETERS = tuple(float(d) * 1e-6 for d in np.r_[1, np.arange(2, 51, 2)])
 START_RADII = (0.1, 0.5, 0.9)
@@ -37,8 +37,7 @@ def bv_run(reading: str, r0=START_RADII, diameters=DIAMETERS, density_ratios=(10
            axial_velocities=(None,), kappa: float = 0.05, forces=('drag',), **overrides):
     """(rows, Tracks) of `sweeps.run_sweep` for the BV reference case of `reading`; drag only
     unless `forces` says otherwise; `overrides`: further parameters by dotted name."""
-    ov = {**forces_only(*forces), 'bv.kappa': kappa, 'wall_radius_ratio': WALL_REACHED,
-          **overrides}
+    ov = _overrides(kappa, forces, **overrides)
     key = (_builder, (('reading', reading), *sorted(ov.items())))
     rows, tracks = run_sweep(key, tuple(r0), Z0, tuple(diameters), tuple(density_ratios),
                              tuple(axial_velocities), DT_OUT, T_END)
@@ -54,9 +53,32 @@ def _builder(reading: str = 'B', **overrides):
     return bv_reference(reading, **overrides)
 
 
+def _overrides(kappa: float = 0.05, forces=('drag',), **overrides) -> dict:
+    return {**forces_only(*forces), 'bv.kappa': kappa, 'wall_radius_ratio': WALL_REACHED,
+            **overrides}
+
+
+def _critical(groups: list[tuple[str, list[dict]]], readings) -> dict[tuple[str, str], float]:
+    """critical_diameters (um, to 0.1 um) of each (group label, reading), drag only; the rows
+    of a group share kappa, start radius, density ratio and start velocity."""
+    out = {}
+    for reading in readings:
+        by_kappa: dict[float, list[tuple[str, list[dict]]]] = {}
+        for label, rows in groups:
+            sub = [row for row in rows if row['reading'] == reading]
+            by_kappa.setdefault(sub[0]['kappa'], []).append((label, sub))
+        for kappa, members in by_kappa.items():
+            sc = _builder(reading, **_overrides(kappa))
+            values = critical_diameters(sc, [rows for _, rows in members], Z0, T_END)
+            out.update({(label, reading): v for (label, _), v in zip(members, values,
+                                                                      strict=True)})
+    return out
+
+
 def _max_distance_figure(out, name: str, title: str, groups: list[tuple[str, list[dict]]],
-                         readings=('B', 'A')) -> dict:
-    """Two panels, max r/a and max z/a against diameter, one line per (group, reading)."""
+                         readings=('B', 'A'), critical: bool = False) -> dict:
+    """Two panels, max r/a and max z/a against diameter, one line per (group, reading); with
+    `critical`, the bisected critical diameters (drag only) beside the grid thresholds."""
     fig, (ax_r, ax_z) = figure(2)
     rows_all = []
     for k, (label, rows) in enumerate(groups):
@@ -83,10 +105,18 @@ def _max_distance_figure(out, name: str, title: str, groups: list[tuple[str, lis
                     for k, r in enumerate(readings)) if len(readings) > 1 else \
         READING_LABEL[readings[0]]
     fig.suptitle(f'{title}\n{gas}', fontsize=9)
-    save(fig, out, name, stack_columns(rows_all))
-    return {f'threshold_um[{label},{reading}]': threshold_diameter(
+    summary = {f'threshold_um[{label},{reading}]': threshold_diameter(
         [row for row in rows if row['reading'] == reading])
         for label, rows in groups for reading in readings}
+    if critical:
+        found = {key: v for key, v in _critical(groups, readings).items() if not math.isnan(v)}
+        summary.update({f'critical_um[{label},{reading}]': v
+                        for (label, reading), v in found.items()})
+        ax_r.text(0.02, 0.02, 'critical D (bisection to 0.1 um):\n' + '\n'.join(
+            f'{label}, {reading}: {v:.1f} um' for (label, reading), v in found.items()),
+            transform=ax_r.transAxes, fontsize=6, va='bottom')
+    save(fig, out, name, stack_columns(rows_all))
+    return summary
 
 
 def fig5_4(out, diameters=(1e-6, 25e-6, 50e-6)) -> dict:
@@ -133,7 +163,7 @@ def fig5_5(out, diameters=DIAMETERS) -> dict:
                + bv_sweep('A', r0=(r0,), diameters=diameters)) for r0 in START_RADII]
     summary = _max_distance_figure(
         out, 'fig5_5', 'Fig. 5-5: BV maximum distances, delta = 100, kappa = 0.05, drag only',
-        groups)
+        groups, critical=True)
     big = round(max(diameters) * 1e6, 6)
     for reading in ('B', 'A'):
         row = select(bv_sweep(reading, r0=(0.1,), diameters=diameters), diameter_um=big)[0]
@@ -150,7 +180,7 @@ def _kappa_figure(out, name: str, r0: float, diameters) -> dict:
               for k in (0.01, 0.05, 0.1)]
     return _max_distance_figure(
         out, name, f'Fig. {name[3:].replace("_", "-")}: BV maximum distances against kappa, '
-        f'start r/a = {r0}, delta = 100, drag only', groups)
+        f'start r/a = {r0}, delta = 100, drag only', groups, critical=True)
 
 
 def fig5_6(out, diameters=DIAMETERS) -> dict:
@@ -173,7 +203,7 @@ def fig5_8(out, diameters=DIAMETERS) -> dict:
         groups.append((f'delta = {delta:g}', rows))
     return _max_distance_figure(
         out, 'fig5_8', 'Fig. 5-8: BV maximum distances against density ratio, start r/a = 0.1, '
-        'kappa = 0.05, drag only', groups)
+        'kappa = 0.05, drag only', groups, critical=True)
 
 
 def fig5_9(out, diameters=DIAMETERS) -> dict:

@@ -4,6 +4,7 @@ A sweep injects every combination of start radius, diameter, density ratio and i
 at one axial station, tracks them together (`common.track`) and returns one row per particle:
 its parameters, its fate, the maximum r/a and z/a it reached, and where it ended. Results are
 cached, so the figures that share a sweep (thesis Figs 5-4..5-9, 4-5..4-7) compute it once.
+`critical_diameters` refines a sweep's grid threshold by bisection (engine.critical_diameter).
 """
 
 from __future__ import annotations
@@ -14,8 +15,12 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..engine.critical_diameter import Bracket, Start, bisect
 from ..engine.simulation import Simulation
+from ..physics.parameters import Scenario
 from .common import Tracks, start_points, track
+
+CRITICAL_PRECISION = 0.1e-6  # m: the bisection's final bracket width
 
 
 @lru_cache(maxsize=64)
@@ -74,3 +79,32 @@ def threshold_diameter(rows: list[dict]) -> float:
     while k > 0 and reach[k - 1]:
         k -= 1
     return rows[k]['diameter_um']
+
+
+def critical_diameters(sc: Scenario, groups: list[list[dict]], z0: float, t_end: float,
+                       precision: float = CRITICAL_PRECISION) -> list[float]:
+    """The critical diameter (um) of each group of `run_sweep` rows (one start radius, density
+    ratio and start velocity per group, all in chamber `sc`): the smallest diameter found to reach
+    the wall by bisection to `precision` (m) inside the grid's bracket (the grid diameter below
+    `threshold_diameter`, and that one), every group's midpoints in one Simulation per round;
+    nan where the grid gives no bracket. t_end in flow times, as in run_sweep."""
+    starts, brackets, where = [], [], []
+    sim = Simulation(sc)
+    for k, rows in enumerate(groups):
+        upper = threshold_diameter(rows)
+        below = [row['diameter_um'] for row in rows if row['diameter_um'] < upper]
+        if math.isnan(upper) or not below:
+            continue
+        first = rows[0]
+        point = start_points(sc, np.array([first['r0_over_a']]), z0)
+        v0 = first['v0_m_s']
+        velocity = sim.gas_velocity(point)[0] if v0 == 'gas' else (0.0, 0.0, v0)
+        starts.append(Start(tuple(point[0].tolist()), tuple(map(float, velocity)),
+                            sc.particle_density(first['density_ratio'])))
+        brackets.append(Bracket(max(below) * 1e-6, upper * 1e-6, 0))
+        where.append(k)
+    out = [math.nan] * len(groups)
+    for k, b in zip(where, bisect(sc, starts, brackets, precision, t_end * sc.flow_time()),
+                    strict=True):
+        out[k] = round(b.upper * 1e6, 4)
+    return out
