@@ -75,8 +75,11 @@ def write_fates(path: Path, rows: list[dict], point: int, values: dict[str, Any]
         columns[key] = [float(c) if schema.field(key).type == pa.float64() else c] * len(rows)
     table = pa.table(columns, schema=schema.with_metadata({COUNTS_KEY: json.dumps(counts)}))
     tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def finished(fates: Path) -> dict[tuple[int, int], dict[str, int]]:
@@ -84,7 +87,7 @@ def finished(fates: Path) -> dict[tuple[int, int], dict[str, int]]:
     out = {}
     for path in fates.glob('point-*-batch-*.parquet'):
         m = _BATCH_FILE.match(path.name)
-        if m:
+        if m and path.is_file():
             meta = pq.read_metadata(path).metadata or {}
             out[int(m[1]), int(m[2])] = json.loads(meta[COUNTS_KEY])
     return out
