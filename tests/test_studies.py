@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 
 from particle_sim.cli import study_cmd
+from particle_sim.engine.critical_diameter import Start, reaches_wall
+from particle_sim.engine.simulation import Simulation
 from particle_sim.studies import bv_trajectories as bvt
 from particle_sim.studies import flow_profiles, srm_forces, srm_trajectories
-from particle_sim.studies.common import WALL_REACHED
-from particle_sim.studies.sweeps import select, threshold_diameter
+from particle_sim.studies.common import WALL_REACHED, start_points
+from particle_sim.studies.sweeps import critical_diameters, select, threshold_diameter
 
 UM = 1e-6
 
@@ -48,6 +50,21 @@ def test_fig5_5_reading_a_keeps_50um_confined():
 def test_fig5_6_kappa_0_05_threshold_near_34um():
     rows = bvt.bv_sweep('B', r0=(0.1,), diameters=tuple(d * UM for d in range(28, 44, 2)))
     assert 30.0 <= threshold_diameter(rows) <= 40.0  # thesis: > 34 um impact
+
+
+def test_fig5_6_critical_diameter_bisected_to_0_1_um_inside_the_grid_bracket():
+    rows = bvt.bv_sweep('B', r0=(0.1,), diameters=tuple(d * UM for d in range(28, 44, 2)))
+    grid = threshold_diameter(rows)
+    sc = bvt._builder('B', **bvt._overrides(0.05))
+    (found,) = critical_diameters(sc, [rows], bvt.Z0, bvt.T_END)
+    assert grid - 2 < found <= grid
+    start = Start(tuple(start_points(sc, np.array([0.1]), bvt.Z0)[0]), (0.0, 0.0, 0.0),
+                  sc.particle_density(100.0))
+    start = Start(start.position, tuple(Simulation(sc).gas_velocity(
+        np.array([start.position]))[0]), start.density)
+    below, at = reaches_wall(sc, [start, start], [(found - 0.1) * UM, found * UM],
+                             bvt.T_END * sc.flow_time())
+    assert at and not below
 
 
 def test_fig5_6_lower_kappa_drives_particles_to_the_wall():
