@@ -101,7 +101,8 @@ def with_scheduler(sweep: Path, out: Path, logs: Path) -> dict:
     address = f'tcp://127.0.0.1:{port}'
     log = logs.open('w')
     procs = [subprocess.Popen([str(BIN / 'dask'), 'scheduler', '--host', '127.0.0.1', '--port',
-                               str(port), '--no-dashboard'], stdout=log, stderr=log)]
+                               str(port), '--no-dashboard', '--dashboard-address', '127.0.0.1:0'],
+                              stdout=log, stderr=log)]
     try:
         for name in ('w1', 'w2'):
             procs.append(subprocess.Popen(

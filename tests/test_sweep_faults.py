@@ -47,7 +47,8 @@ def scheduler_and_two_workers(tmp_path):
     address = f'tcp://127.0.0.1:{port}'
     logs = open(tmp_path / 'dask.log', 'w')  # noqa: SIM115
     procs = [subprocess.Popen([DASK, 'scheduler', '--host', '127.0.0.1', '--port', str(port),
-                               '--no-dashboard'], stdout=logs, stderr=logs)]
+                               '--no-dashboard', '--dashboard-address', '127.0.0.1:0'],
+                              stdout=logs, stderr=logs)]
     try:
         for name in ('w1', 'w2'):
             procs.append(subprocess.Popen(

@@ -51,8 +51,10 @@ def dask_client(scheduler: str | None, workers: int | None,
             yield client
         return
     n = workers or os.cpu_count() or 1
+    # No dashboard; the scheduler's HTTP server (health, metrics) on any free local port.
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host='127.0.0.1',
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                      dashboard_address=None, silence_logs=logging.ERROR,
+                      scheduler_kwargs={'dashboard_address': '127.0.0.1:0'}) as cluster, \
             Client(cluster) as client:
         client.register_plugin(WarmTracer())
         yield client

@@ -22,7 +22,7 @@ from distributed import Client, as_completed
 
 from ..engine.critical_diameter import Bracket
 from .cluster import TASK_RETRIES
-from .outputs import write_thresholds
+from .outputs import cell, write_thresholds
 from .spec import Sweep
 from .tasks import Bisection, StartTask, bisection_check, bisection_ends, bisection_step, task_seed
 
@@ -106,8 +106,6 @@ def plot(path: Path, sweep: Sweep, results: list[PointThreshold]) -> None:
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-
-    from .outputs import cell
 
     keys = list(sweep.grid)
     fig, axes = plt.subplots(1, len(keys), figsize=(4.6 * len(keys), 3.8), squeeze=False)
