@@ -19,7 +19,10 @@ Each configuration runs `particle-sim sweep` as a subprocess, as a user does:
   that the client's and a worker's peak memory do not grow with the number of points.
 
 Wall time is the subprocess's (cluster start, numba cache load in each worker, and shutdown
-included). Peak memory: the largest resident set seen, polled every 0.1 s with psutil, of the
+included; the scheduler and its workers are started before the clock starts). `cores_used` is
+the workers' CPU seconds over the wall time: the cores the sweep actually got, which on a shared
+machine bounds the speedup (the 1-minute load average before and after each run is beside it).
+Peak memory: the largest resident set seen, polled every 0.1 s with psutil, of the
 client process and of each worker process. The rows of every configuration are checked equal
 (fates dataset sorted by point and id, and summary.csv). The machine has 2 cores and is shared
 with other work: figures vary by ~10-20 % between runs.
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -65,23 +69,28 @@ batch: {count}
 
 def watch(procs: list[psutil.Process], client: subprocess.Popen) -> dict[str, float]:
     """Poll until `client` exits: peak RSS (MB) of the client and of the largest worker (the
-    client's child processes, and `procs`)."""
+    client's child processes, and `procs`), and the CPU seconds (user + system) the workers
+    used, last seen before each exited."""
     me = psutil.Process(client.pid)
     peak = {'client_mb': 0.0, 'worker_mb': 0.0}
+    cpu: dict[int, float] = {}
     while client.poll() is None:
         try:
             peak['client_mb'] = max(peak['client_mb'], me.memory_info().rss / 1e6)
             for p in procs + me.children(recursive=True):
                 peak['worker_mb'] = max(peak['worker_mb'], p.memory_info().rss / 1e6)
+                t = p.cpu_times()
+                cpu[p.pid] = t.user + t.system
         except psutil.Error:
             pass  # a process ended between listing and reading
         time.sleep(0.1)
-    return peak
+    return {**peak, 'worker_cpu_s': sum(cpu.values())}
 
 
 def run_sweep(sweep: Path, out: Path, extra: list[str], procs=()) -> dict:
     cmd = [str(BIN / 'particle-sim'), 'sweep', str(sweep), '--out', str(out), '--no-progress',
            *extra]
+    load = os.getloadavg()[0]
     started = time.perf_counter()
     client = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     peak = watch(list(procs), client)
@@ -90,6 +99,8 @@ def run_sweep(sweep: Path, out: Path, extra: list[str], procs=()) -> dict:
     if client.returncode:
         raise SystemExit(f'{" ".join(cmd)} failed ({client.returncode}):\n{stderr}')
     return {'wall_s': round(wall, 2), **{k: round(v, 1) for k, v in peak.items()},
+            'cores_used': round(peak['worker_cpu_s'] / wall, 2),
+            'load_before_after': (round(load, 1), round(os.getloadavg()[0], 1)),
             'output': stdout.strip()}
 
 
