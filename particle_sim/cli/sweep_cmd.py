@@ -82,6 +82,6 @@ def run(args: argparse.Namespace) -> int:
     print(f'{done} of {len(sweep.points)} points done ({result.skipped} tasks already written): '
           f'{args.out / "fates"}, {args.out / "summary.csv"}')
     for point, reason in sorted(result.failed.items()):
-        values = ', '.join(f'{k}={v!r}' for k, v in sweep.points[point].values.items())
-        print(f'particle-sim sweep: point {point} ({values}) failed: {reason}', file=sys.stderr)
+        print(f'particle-sim sweep: {sweep.points[point].describe()} failed: {reason}',
+              file=sys.stderr)
     return 1 if result.failed else 0

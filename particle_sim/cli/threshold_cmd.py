@@ -42,15 +42,13 @@ def run(args: argparse.Namespace) -> int:
         return 130
     bad = 0
     for point, r in zip(sweep.points, results, strict=True):
-        values = ', '.join(f'{k}={v!r}' for k, v in point.values.items())
         problem = r.problem()
         if problem:
             bad += 1
-            print(f'particle-sim threshold: point {point.index} ({values}): {problem}',
-                  file=sys.stderr)
+            print(f'particle-sim threshold: {point.describe()}: {problem}', file=sys.stderr)
         else:
             b = r.state.bracket
-            print(f'point {point.index} ({values}): critical diameter {b.upper * 1e6:.2f} um '
+            print(f'{point.describe()}: critical diameter {b.upper * 1e6:.2f} um '
                   f'(bracket {b.lower * 1e6:.3f}..{b.upper * 1e6:.3f} um, '
                   f'{b.evaluations} evaluations)')
     print(f'{args.out / "thresholds.csv"}, {args.out / "thresholds.png"}')

@@ -77,6 +77,14 @@ class Point:
     request: dict[str, Any]
     end: float
 
+    def describe(self) -> str:
+        """'point 3 (bv.kappa=0.05, request.position.r=0.9)', for messages."""
+        return f'point {self.index} ({_describe(self.values)})'
+
+
+def _describe(values: dict[str, Any]) -> str:
+    return ', '.join(f'{k}={v!r}' for k, v in values.items())
+
 
 @dataclass(frozen=True)
 class ThresholdSpec:
@@ -217,7 +225,7 @@ def _stop_rule(doc: dict) -> tuple[bool, float | None, float | None]:
 
 def _point(index: int, values: dict[str, Any], base: dict[str, Any], request: dict,
            until_done: bool, duration: float | None, max_duration: float | None) -> Point:
-    where = ', '.join(f'{k}={v!r}' for k, v in values.items())
+    where = _describe(values)
     params = dict(base)
     req = json.loads(json.dumps(request))  # a deep copy of plain data
     for key, value in values.items():
