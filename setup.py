@@ -14,6 +14,7 @@ setup(
         (f'share/{package_name}/msg_configs', glob('msg_configs/*.yaml')),
         (f'share/{package_name}/msg_configs/demo_requests',
          glob('msg_configs/demo_requests/*.yaml')),
+        (f'share/{package_name}/msg_configs/sweeps', glob('msg_configs/sweeps/*.yaml')),
         (f'share/{package_name}/launch', glob('launch/*.launch.py')),
         (f'share/{package_name}/rviz', glob('rviz/*.rviz')),
         (f'share/{package_name}/foxglove', glob('foxglove/*.json')),
