@@ -36,6 +36,8 @@
   <!-- pip keys rosdistro does not define: rosdep/particle_sim.yaml defines them (README) -->
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-rerun-sdk-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>  <!-- particle-sim sweep; brings dask -->
+  <exec_depend>python3-pyarrow-pip</exec_depend>  <!-- the sweeps' Parquet output -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -17,3 +17,17 @@ python3-rerun-sdk-pip:
   ubuntu:
     pip:
       packages: [rerun-sdk]
+python3-distributed-pip:
+  debian:
+    pip:
+      packages: [distributed]
+  ubuntu:
+    pip:
+      packages: [distributed]
+python3-pyarrow-pip:
+  debian:
+    pip:
+      packages: [pyarrow]
+  ubuntu:
+    pip:
+      packages: [pyarrow]

@@ -22,7 +22,8 @@ pytestmark = pytest.mark.ros
 PYTHON_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'numba': 'python3-numba',
                'matplotlib': 'python3-matplotlib', 'yaml': 'python3-yaml', 'tqdm': 'python3-tqdm',
                'mcap': 'python3-mcap-pip', 'mcap_ros2': 'mcap-ros2-support',
-               'rerun': 'python3-rerun-sdk-pip'}
+               'rerun': 'python3-rerun-sdk-pip', 'distributed': 'python3-distributed-pip',
+               'pyarrow': 'python3-pyarrow-pip'}
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'ament_index_python', 'rosidl_runtime_py', 'std_msgs',
                'std_srvs', 'sensor_msgs', 'geometry_msgs', 'visualization_msgs',
                'diagnostic_msgs', 'rosgraph_msgs'}
@@ -119,6 +120,6 @@ def test_package_xml_declares_every_runtime_dependency_by_its_rosdep_key():
         assert key in declared, f'{module}: package.xml does not declare {key}'
     # the pip keys rosdistro lacks are defined in the shipped rosdep file
     local = yaml.safe_load((REPO / 'rosdep' / 'particle_sim.yaml').read_text())
-    assert {'python3-mcap-pip', 'python3-rerun-sdk-pip'} <= set(local)
+    assert {'python3-mcap-pip', 'python3-rerun-sdk-pip', 'python3-distributed-pip'} <= set(local)
     for key, rules in local.items():
         assert key in declared and rules['ubuntu']['pip']['packages']
