@@ -97,6 +97,17 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _p('seed', 0, 'random seed for injection jitter', '', 0, 2**31 - 1),
     _p('record.mcap', '', 'MCAP output path; empty = off'),
     _p('record.rrd', '', 'Rerun .rrd output path; empty = off'),
+    _p('record.bag', '', 'rosbag2 bag directory (metadata.yaml + split .mcap files); empty = off'),
+    _p('record.max_bag_size', 0, 'split the bag before a file\'s messages pass this many bytes '
+       '(0 = never)', 'bytes', 0, 2**62),
+    _p('record.max_bag_duration', 0.0, 'split the bag when a file spans this much log time '
+       '(0 = never)', 's', 0.0, 1e9),
+    _p('record.cloud_rate', 0.0, 'rate at which ~/particles is recorded (bag, MCAP, .rrd); the '
+       'live stream is not thinned (0 = every frame)', 'Hz', 0.0, 1000.0, runtime=True),
+    _p('record.max_disk', 0, 'bytes of messages a bag directory may hold (0 = unlimited)',
+       'bytes', 0, 2**62),
+    _p('record.disk_policy', 'delete_oldest', 'past record.max_disk: delete the oldest splits '
+       '(ring buffer) or stop recording', choices=('delete_oldest', 'stop')),
 )
 
 SPECS: dict[str, ParameterSpec] = {p.name: p for p in PARAMETERS}

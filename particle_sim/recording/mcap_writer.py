@@ -161,12 +161,20 @@ class McapRecorder:
             return channel_id
 
     def write(
-        self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+        self,
+        topic: str,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        *,
+        latched: bool = False,
     ) -> None:
         """Queue one CDR-serialised message (as from ``rclpy.serialization``) on ``topic``.
 
-        Times in integer nanoseconds (``publish_time_ns`` defaults to ``log_time_ns``). Raises
-        ValueError for an unregistered topic, RecordingError once after an I/O error.
+        Times in integer nanoseconds (``publish_time_ns`` defaults to ``log_time_ns``).
+        ``latched`` is :class:`~.bag_writer.BagRecorder`'s (repeat in every split): one file
+        holds the message once either way. Raises ValueError for an unregistered topic,
+        RecordingError once after an I/O error.
         """
         if self._closed or self._check_error():
             return

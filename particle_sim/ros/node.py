@@ -39,6 +39,11 @@ application) they make a recorded bag re-simulable (`particle-sim replay --resim
 
 Recording: with `record.mcap` set, every published message is written to the MCAP as the bytes
 that were published, with the wall clock as log time, and every injection input as received;
+`record.bag` writes the same messages to a rosbag2 bag directory split by `record.max_bag_size` /
+`record.max_bag_duration` (the latched outline repeated in every split), within `record.max_disk`
+(`record.disk_policy`: splits deleted or recording stopped, announced on `~/events`, counted in
+/diagnostics); `record.cloud_rate` thins the recorded `~/particles` (and the .rrd's particles)
+to that rate of wall time, never the published stream;
 with `record.rrd` set, particles, trails, impacts and the live/impact/confinement series go to a
 Rerun recording. Both are closed on shutdown (SIGINT, SIGTERM). A recording that cannot be
 opened stops the node at start (exit status 2, "cannot record: ..." in the log); one that fails
@@ -148,6 +153,7 @@ class ParticleSimNode(Node):
         self._progress: deque[tuple[float, float]] = deque()
         self._next_markers = 0.0
         self._next_diagnostics = 0.0
+        self._next_cloud_record = 0.0
         self._mcap, self._rrd = self._open_recorders(params)
 
         self._pub_particles = self._publisher(PointCloud2, '~/particles', CLOUD_QOS)
@@ -196,13 +202,24 @@ class ParticleSimNode(Node):
 
     def _open_recorders(self, params: dict[str, Any]):
         mcap = rrd = None
+        meta = {'particle_sim.parameters': {
+            name: value if isinstance(value, str) else json.dumps(value)
+            for name, value in params.items()}}
+        if params['record.mcap'] and params['record.bag']:
+            raise ParameterError('record.bag', 'record.mcap is set too: record one of them')
         if params['record.mcap']:
             from ..recording.mcap_writer import McapRecorder
 
-            meta = {name: value if isinstance(value, str) else json.dumps(value)
-                    for name, value in params.items()}
             mcap = McapRecorder(params['record.mcap'], compression=MCAP_COMPRESSION,
-                                metadata={'particle_sim.parameters': meta})
+                                metadata=meta)
+        if params['record.bag']:
+            from ..recording.bag_writer import BagRecorder
+
+            mcap = BagRecorder(params['record.bag'], max_bag_size=params['record.max_bag_size'],
+                               max_bag_duration=params['record.max_bag_duration'],
+                               max_disk=params['record.max_disk'],
+                               disk_policy=params['record.disk_policy'],
+                               compression=MCAP_COMPRESSION, metadata=meta)
         if params['record.rrd']:
             from ..recording.rerun_recorder import RerunRecorder
 
@@ -248,17 +265,40 @@ class ParticleSimNode(Node):
 
     # -- output ---------------------------------------------------------------------------------
 
-    def _send(self, pub, data: bytes) -> None:
-        """Publish CDR bytes and record the same bytes."""
+    def _send(self, pub, data: bytes, record: bool = True, latched: bool = False) -> None:
+        """Publish CDR bytes and (if `record`) record the same bytes; `latched` ones are
+        repeated at the head of every bag split."""
         pub.publish(data)
-        self._record(pub.topic_name, data)
+        if record:
+            self._record(pub.topic_name, data, latched)
 
-    def _record(self, topic: str, data: bytes) -> None:
+    def _record(self, topic: str, data: bytes, latched: bool = False) -> None:
         if self._mcap is not None:
             try:
-                self._mcap.write(topic, data, time.time_ns())
+                self._mcap.write(topic, data, time.time_ns(), latched=latched)
             except RecordingError as exc:
                 self._recording_failed(exc)
+
+    def _cloud_recorded(self, wall: float) -> bool:
+        """Whether this tick's cloud is recorded: every tick, or at `record.cloud_rate` Hz of
+        wall time (the schedule advances by whole periods, so the mean rate is exact)."""
+        rate = self._param('record.cloud_rate')
+        if rate <= 0.0:
+            return True
+        if wall < self._next_cloud_record:
+            return False
+        self._next_cloud_record = max(self._next_cloud_record + 1.0 / rate, wall - 1.0 / rate)
+        return True
+
+    def _report_bag_notices(self) -> None:
+        """Splits the disk budget deleted, or a stop, as events and in the log."""
+        notices = getattr(self._mcap, 'notices', None)
+        while notices:
+            notice = {**notices.pop(0), 't': self.sim.t}
+            self.get_logger().warning(f'bag: {notice}')
+            if notice['type'] == 'recording_stopped':
+                self._recording_error = f'stopped: {notice["reason"]}'
+            self._event(notice)
 
     def _record_input(self, sub, msg) -> None:
         if self._mcap is not None:
@@ -303,7 +343,7 @@ class ParticleSimNode(Node):
         sc = self.sim.scenario
         specs = messages.chamber_outline(sc.radius, sc.length)
         self._send(self._pub_chamber, messages.marker_array(specs, _ns(self.sim.t),
-                                                            self.frame_id))
+                                                            self.frame_id), latched=True)
 
     def _publish_markers(self, stamp: int) -> None:
         ps = self.sim.particles
@@ -354,6 +394,9 @@ class ParticleSimNode(Node):
             'wall_impacts': c['wall_impact'], 'headwall': c['headwall'], 'exits': c['exit'],
             'invalid': c['invalid'],
             'recording': self._recording_error or ('on' if self._mcap is not None else 'off'),
+            **({'bag_splits': len(self._mcap.splits),
+                'bag_deleted_splits': self._mcap.deleted_splits}
+               if hasattr(self._mcap, 'splits') else {}),
             **dict(sorted(self._rejections.items())),
         }
         status = DiagnosticStatus(
@@ -406,12 +449,14 @@ class ParticleSimNode(Node):
         clock = ClockMsg()
         clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
         self._send(self._pub_clock, serialize_message(clock))
-        self._send(self._pub_particles, messages.particle_cloud(
-            ps.state, ps.diameter, ps.ids[:ps.n], stamp, self.frame_id))
-        self._trails.update(ps.ids[:ps.n], ps.state[:3, :ps.n])
-        if self._rrd is not None:
-            self._record_rrd()
         wall = time.monotonic()
+        record_cloud = self._cloud_recorded(wall)
+        self._send(self._pub_particles, messages.particle_cloud(
+            ps.state, ps.diameter, ps.ids[:ps.n], stamp, self.frame_id), record_cloud)
+        self._trails.update(ps.ids[:ps.n], ps.state[:3, :ps.n])
+        if self._rrd is not None and record_cloud:
+            self._record_rrd()
+        self._report_bag_notices()
         self._progress.append((wall, sim.t))
         while wall - self._progress[0][0] > RTF_WINDOW:
             self._progress.popleft()

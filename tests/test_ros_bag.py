@@ -1,0 +1,71 @@
+"""The node recording a split rosbag2 bag directory with a thinned cloud (issue 12's must-show):
+thousands of live particles for ~20 s, SIGINT, then rosbags reads the directory back."""
+
+import json
+from collections import Counter
+
+import numpy as np
+import pytest
+import yaml
+from ros_client import connected_client, start_node, stop_node
+from rosbags.rosbag2 import Reader
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+PARTICLES, EVENTS = '/particle_sim/particles', '/particle_sim/events'
+INJECT = '/particle_sim/inject'
+REQUEST = ('{{count: 300, position: {{r: 0.5, z: 2.5}}, spread: {{r: 0.9, theta: 6.283, z: 4.8}}, '
+           'diameter: 5.0e-6, label: bag{i}}}')
+
+
+def cdr_string(raw: bytes) -> dict:
+    """A recorded std_msgs/String event (CDR: 4-byte header, uint32 length, text, NUL)."""
+    n = int.from_bytes(raw[4:8], 'little')
+    return json.loads(raw[8:8 + n - 1])
+
+
+def test_node_records_a_split_bag_with_the_cloud_at_5_hz(colcon_install, ros_env, tmp_path):
+    bag = tmp_path / 'run'
+    proc = start_node(colcon_install, ros_env, 'real_time_factor:=0.0002', f'record.bag:={bag}',
+                      'record.max_bag_size:=3000000', 'record.cloud_rate:=5.0')
+    sent = 0
+    try:
+        with connected_client() as c:
+            for i in range(20):  # a request a second: 6000 particles by the end
+                c.send(REQUEST.format(i=i))
+                sent += 1
+                c.spin_for(1.0)
+            assert c.spin_until(lambda: len(c.of_type('injected')) == sent)
+            live = int(c.diagnostics['live_particles'])
+            received_injected = sorted(e['label'] for e in c.of_type('injected'))
+    finally:
+        out = stop_node(proc)
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out
+    assert live >= 2000
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    splits = sorted(bag.glob('*.mcap'))
+    assert len(splits) >= 2 and len(meta['relative_file_paths']) == len(splits)
+    with Reader(bag) as reader:
+        messages = [(c.topic, t, raw) for c, t, raw in reader.messages()]
+        declared = reader.message_count
+    assert len(messages) == declared == meta['message_count']
+    counts = Counter(topic for topic, _, _ in messages)
+    assert counts == {t['topic_metadata']['name']: t['message_count']
+                      for t in meta['topics_with_message_count'] if t['message_count']}
+    # Every message once: no two recorded events or requests alike (each names its own ids,
+    # label or time), every request received, every injection announced.
+    for topic in (EVENTS, INJECT):
+        raws = [raw for tp, _, raw in messages if tp == topic]
+        assert len(set(raws)) == len(raws)
+    assert counts[INJECT] == sent
+    recorded_injected = sorted(event['label'] for event in map(cdr_string, (
+        raw for tp, _, raw in messages if tp == EVENTS)) if event['type'] == 'injected')
+    assert recorded_injected == received_injected
+    # The cloud thinned to 5 Hz of wall time, the other topics complete (/clock at 30 Hz).
+    cloud_times = np.array([t for tp, t, _ in messages if tp == PARTICLES]) * 1e-9
+    span = cloud_times[-1] - cloud_times[0]
+    assert span > 15
+    assert 4.5 <= (len(cloud_times) - 1) / span <= 5.5
+    assert counts['/clock'] > 5 * counts[PARTICLES]
