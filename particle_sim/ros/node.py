@@ -89,6 +89,11 @@ MAX_QUEUED_REQUESTS = 1000
 REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
 ENGINE_BUDGET = 0.5  # fraction of the tick period the engine may take to advance
 MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 2^this
+# Tracer steps per particle in an advance below which a shorter advance saves nothing: every
+# particle takes at least one step to reach the tick's time (bench/soak.py: at ~15 000 live
+# particles one step each filled the budget, and shortening the advance drove the achieved
+# real-time factor to 1e-9 without making the tick any shorter).
+MIN_STEPS_TO_DIVIDE = 1.5
 MAX_REJECTION_KEYS = 64  # distinct (source, field) counters; field names come from the input
 # Log lines per source and second before the rest are summarised. rclpy's logger inspects the
 # caller's frame on every call (~0.3 ms, even when throttled), so a flood must not reach it.
@@ -470,17 +475,20 @@ class ParticleSimNode(Node):
 
     def _advance(self) -> None:
         """Advance the engine by real_time_factor / publish_rate over 2^k: k grows by one after
-        an advance that took more than ENGINE_BUDGET of the tick period and shrinks by one after
-        one that took less than a third of it, so the tick stays bounded and the achieved
-        real-time factor in /diagnostics falls instead. (Powers of two, so a re-simulation
-        recovers the exact step from the recorded stamps.)"""
+        an advance that took more than ENGINE_BUDGET of the tick period (unless its particles
+        took fewer than MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips
+        periods) and shrinks by one after one that took less than a third of it, so the tick
+        stays bounded and the achieved real-time factor in /diagnostics falls instead. (Powers
+        of two, so a re-simulation recovers the exact step from the recorded stamps.)"""
         sim = self.sim
         dt = self._param('real_time_factor') / self._rate() / 2**self._tick_division
-        steps = sim.accepted_steps, sim.rejected_steps
+        steps, live = (sim.accepted_steps, sim.rejected_steps), sim.particles.n
         start = time.perf_counter()
         batch = sim.advance(dt)
         used = (time.perf_counter() - start) * self._rate()  # fraction of the period
-        if used > ENGINE_BUDGET and self._tick_division < MAX_TICK_DIVISION:
+        taken = sim.accepted_steps + sim.rejected_steps - sum(steps)
+        if (used > ENGINE_BUDGET and self._tick_division < MAX_TICK_DIVISION
+                and taken > MIN_STEPS_TO_DIVIDE * live):
             self._tick_division += 1
         elif used < ENGINE_BUDGET / 3 and self._tick_division > 0:
             self._tick_division -= 1
