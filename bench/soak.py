@@ -51,7 +51,8 @@ REQUEST = ('{{count: {count}, position: {{r: 0.5, z: 2.5}}, spread: {{r: 0.9, th
            'z: 4.9}}, diameter: {{min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}}, '
            'label: soak-{i}}}')
 WALL_REQUEST = ('{{count: 20, position: {{r: 0.95, theta: 0.0, z: 2.5}}, spread: {{z: 2.0}}, '
-                'velocity: [20.0, 0.0, 0.0], diameter: 50.0e-6, density: 2500.0, label: soak-{i}}}')
+                'velocity: [20.0, 0.0, 0.0], diameter: 50.0e-6, density: 2500.0, '
+                'label: soak-{i}}}')
 BAD_REQUEST = '{{count: -1, label: soak-bad-{i}}}'
 COLUMNS = ('minute', 'rss_mb', 'tick_ms_p50', 'tick_ms_p99', 'tick_ms_p99_worst', 'live',
            'real_time_factor_achieved', 'bag_mb', 'bag_splits', 'requests_sent',

@@ -4,7 +4,10 @@ Reads the same parameter files as the node (`--params`, `--set NAME=VALUE`), inj
 `--request` file at t = 0, advances the particles in output intervals and writes what was asked:
 `--events` (JSON lines, one per particle fate: wall_impact, headwall, exit, invalid),
 `--trajectories` (CSV `t,id,x,y,z,vx,vy,vz,diameter`, SI, every `--every` s from t = 0),
-`--mcap` (the node's topics: particles, events, the requests, /clock) and `--rrd` (Rerun).
+`--mcap` (the node's topics: particles, events, the requests, /clock), `--bag` (the same as a
+rosbag2 bag directory, split by `record.max_bag_size` / `record.max_bag_duration` within
+`record.max_disk`) and `--rrd` (Rerun). `record.cloud_rate` thins the recorded particles (MCAP,
+bag and .rrd) to that rate of simulated time.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from ..engine.simulation import Simulation
 from ..engine.stepper import WALL
 from ..physics.parameters import ParameterError, resolve, scenario
 from ..physics.params_file import parse_set, read_params_file
+from ..recording.thinning import FrameThinner
 
 NAMESPACE = '/particle_sim'
 TRAJECTORY_COLUMNS = ('t', 'id', 'x', 'y', 'z', 'vx', 'vy', 'vz', 'diameter')
@@ -47,7 +51,10 @@ def add_parser(subparsers) -> None:
     p.add_argument('--max-time', type=float, metavar='S',
                    help='with --until-done: stop at this simulated time even if particles are '
                         'left (default: 1000 flow times a/U)')
-    p.add_argument('--mcap', metavar='PATH', help='record an MCAP bag')
+    bag = p.add_mutually_exclusive_group()
+    bag.add_argument('--mcap', metavar='PATH', help='record an MCAP bag')
+    bag.add_argument('--bag', metavar='DIR', help='record a rosbag2 bag directory (split by '
+                     '--set record.max_bag_size=BYTES / record.max_bag_duration=S)')
     p.add_argument('--rrd', metavar='PATH', help='record a Rerun .rrd')
     p.add_argument('--events', metavar='PATH', help='write particle events as JSON lines')
     p.add_argument('--trajectories', metavar='PATH', help='write live particles as CSV')
@@ -69,12 +76,23 @@ class Outputs:
             self.trajectories = csv.writer(self._traj_file)
             self.trajectories.writerow(TRAJECTORY_COLUMNS)
         self.mcap = self.rrd = None
+        self.cloud_rate = params['record.cloud_rate']
+        self._thinner = FrameThinner()
         sc = sim.scenario
+        meta = {'particle_sim.parameters': {k: v if isinstance(v, str) else json.dumps(v)
+                                            for k, v in params.items()}}
         if args.mcap:
             from ..recording.mcap_writer import McapRecorder
 
-            meta = {k: v if isinstance(v, str) else json.dumps(v) for k, v in params.items()}
-            self.mcap = McapRecorder(args.mcap, metadata={'particle_sim.parameters': meta})
+            self.mcap = McapRecorder(args.mcap, metadata=meta)
+        if args.bag:
+            from ..recording.bag_writer import BagRecorder
+
+            self.mcap = BagRecorder(args.bag, max_bag_size=params['record.max_bag_size'],
+                                    max_bag_duration=params['record.max_bag_duration'],
+                                    max_disk=params['record.max_disk'],
+                                    disk_policy=params['record.disk_policy'], metadata=meta)
+        if self.mcap:
             for topic, type_name in ((f'{NAMESPACE}/particles', 'sensor_msgs/msg/PointCloud2'),
                                      (f'{NAMESPACE}/events', 'std_msgs/msg/String'),
                                      (f'{NAMESPACE}/inject', 'std_msgs/msg/String'),
@@ -106,6 +124,7 @@ class Outputs:
         """The live particles at the simulation's current time."""
         sim, ps = self.sim, self.sim.particles
         t = sim.t
+        cloud_recorded = self._thinner.keep(t, self.cloud_rate)
         if self.trajectories is not None and ps.n:
             block = np.column_stack([np.full(ps.n, t), ps.ids[:ps.n], ps.state[:, :ps.n].T,
                                      ps.diameter[:ps.n]])
@@ -119,14 +138,15 @@ class Outputs:
             from ..ros.messages import particle_cloud
 
             stamp = int(round(t * 1e9))
-            self.mcap.write(f'{NAMESPACE}/particles',
-                            particle_cloud(ps.state[:, :ps.n], ps.diameter[:ps.n],
-                                           ps.ids[:ps.n], stamp, self.frame_id),
-                            stamp)
+            if cloud_recorded:
+                self.mcap.write(f'{NAMESPACE}/particles',
+                                particle_cloud(ps.state[:, :ps.n], ps.diameter[:ps.n],
+                                               ps.ids[:ps.n], stamp, self.frame_id),
+                                stamp)
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
             self.mcap.write('/clock', serialize_message(clock), stamp)
-        if self.rrd:
+        if self.rrd and cloud_recorded:
             self.rrd.log_particles(t, ps.positions, ps.diameter[:ps.n], ps.ids[:ps.n])
             injected = counts['injected']
             self.rrd.log_scalars(t, ps.n, counts['wall_impact'],
@@ -234,8 +254,8 @@ def run(args: argparse.Namespace) -> int:
     print(f'tracer steps: {steps.mean() if len(steps) else 0.0:.1f} mean, '
           f'{steps.max() if len(steps) else 0} max per particle; {sim.rejected_steps} rejected '
           f'(tolerance {sim.scenario["tolerance"]:g})')
-    for line in written + [f'{k}: {v}' for k, v in (('mcap', args.mcap), ('rrd', args.rrd))
-                           if v]:
+    for line in written + [f'{k}: {v}' for k, v in (('mcap', args.mcap), ('bag', args.bag),
+                                                    ('rrd', args.rrd)) if v]:
         print(line)
     if args.until_done and left:
         print(f'particle-sim run: warning: {left} particles still live at the time limit '

@@ -5,6 +5,10 @@ library's seeking reader. A truncated file (no footer: the writer was killed or 
 is read front to back with the non-seeking ``StreamReader``, with chunk CRCs checked, stopping
 quietly at the first record that is cut off or corrupt: every message up to the last complete
 chunk is returned. Messages come in file order (the order they were written).
+
+Every function here also takes a rosbag2 bag directory (``record.bag``): its splits are read
+in order, those ``metadata.yaml`` lists and then any it does not list yet (the split that was
+open when the writer was killed); the parameters metadata is the first split's.
 """
 
 from __future__ import annotations
@@ -13,13 +17,23 @@ import functools
 import importlib
 import os
 from collections.abc import Iterable, Iterator
+from pathlib import Path
 from typing import Any, NamedTuple
 
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-__all__ = ["RecordedMessage", "decode", "is_complete", "iter_messages", "read_metadata"]
+from .bag_metadata import read_bag_files
+
+__all__ = [
+    "RecordedMessage",
+    "bag_files",
+    "decode",
+    "is_complete",
+    "iter_messages",
+    "read_metadata",
+]
 
 _MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_OPCODE = 0x02
@@ -35,8 +49,25 @@ class RecordedMessage(NamedTuple):
     data: bytes
 
 
+def bag_files(path: str | os.PathLike[str]) -> list[Path]:
+    """The MCAP files of a recording: the file itself, or a bag directory's splits in order.
+
+    Raises ValueError for a directory that is not a bag (no or a malformed metadata.yaml)."""
+    path = Path(path)
+    if path.is_dir():
+        listed, unlisted = read_bag_files(path)
+        if not listed + unlisted:
+            raise ValueError(f"{path}: the bag directory holds no .mcap files")
+        return listed + unlisted
+    return [path]
+
+
 def is_complete(path: str | os.PathLike[str]) -> bool:
-    """True if the file ends with an MCAP footer (it was closed), False if it was cut short."""
+    """True if the file ends with an MCAP footer (it was closed), False if it was cut short;
+    for a bag directory, if every split was closed and metadata.yaml lists them all."""
+    if Path(path).is_dir():
+        listed, unlisted = read_bag_files(path)
+        return not unlisted and all(map(is_complete, listed))
     with open(path, "rb") as f:
         size = f.seek(0, os.SEEK_END)
         if size < 2 * len(_MAGIC) + _FOOTER_RECORD:
@@ -57,8 +88,14 @@ def _stream_records(f: Any) -> Iterator[Any]:
 def iter_messages(
     path: str | os.PathLike[str], topics: Iterable[str] | None = None
 ) -> Iterator[RecordedMessage]:
-    """Messages of an MCAP file (optionally only ``topics``), tolerating a truncated file."""
+    """Messages of an MCAP file or bag directory (optionally only ``topics``), tolerating a
+    truncated file."""
     wanted = None if topics is None else set(topics)
+    for file in bag_files(path):
+        yield from _file_messages(file, wanted)
+
+
+def _file_messages(path: Path, wanted: set[str] | None) -> Iterator[RecordedMessage]:
     complete = is_complete(path)
     with open(path, "rb") as f:
         if complete:
@@ -87,6 +124,7 @@ def iter_messages(
 
 def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, str]]:
     """Metadata records, name -> {key: value} (a later record of the same name wins)."""
+    path = bag_files(path)[0]
     with open(path, "rb") as f:
         if is_complete(path):
             records: Iterable[Any] = make_reader(f).iter_metadata()

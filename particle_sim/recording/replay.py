@@ -19,7 +19,14 @@ import yaml
 from mcap.reader import make_reader
 from mcap.records import Channel, Schema
 
-from .mcap_reader import _MAGIC, _message_class, _stream_records, is_complete, iter_messages
+from .mcap_reader import (
+    _MAGIC,
+    _message_class,
+    _stream_records,
+    bag_files,
+    is_complete,
+    iter_messages,
+)
 
 __all__ = ["BagError", "ChannelInfo", "check_bag", "read_channels", "republish", "summarise"]
 
@@ -60,14 +67,20 @@ class BagSummary:
 
 
 def check_bag(path: str | os.PathLike[str], particles_topic: str) -> dict[str, ChannelInfo]:
-    """The channels of a readable particle_sim bag; raises BagError naming what is wrong."""
+    """The channels of a readable particle_sim bag (an MCAP file or a bag directory); raises
+    BagError naming what is wrong."""
     try:
-        with open(path, "rb") as f:
-            head = f.read(len(_MAGIC))
-    except OSError as exc:
-        raise BagError(f"{os.fspath(path)}: {exc.strerror or exc}") from exc
-    if head != _MAGIC:
-        raise BagError(f"{os.fspath(path)}: not an MCAP file")
+        files = bag_files(path)
+    except ValueError as exc:
+        raise BagError(str(exc)) from exc
+    for file in files:
+        try:
+            with open(file, "rb") as f:
+                head = f.read(len(_MAGIC))
+        except OSError as exc:
+            raise BagError(f"{os.fspath(file)}: {exc.strerror or exc}") from exc
+        if head != _MAGIC:
+            raise BagError(f"{os.fspath(file)}: not an MCAP file")
     channels = read_channels(path)
     if particles_topic not in channels:
         raise BagError(f"{os.fspath(path)}: no {particles_topic} topic (topics: "
@@ -76,7 +89,15 @@ def check_bag(path: str | os.PathLike[str], particles_topic: str) -> dict[str, C
 
 
 def read_channels(path: str | os.PathLike[str]) -> dict[str, ChannelInfo]:
-    """Topic -> ChannelInfo (type and QoS) of every channel, from a complete or cut-off bag."""
+    """Topic -> ChannelInfo (type and QoS) of every channel, from a complete or cut-off bag;
+    of a bag directory, over its splits (the first that has a topic describes it)."""
+    channels: dict[str, ChannelInfo] = {}
+    for file in reversed(bag_files(path)):
+        channels.update(_file_channels(file))
+    return channels
+
+
+def _file_channels(path: os.PathLike[str]) -> dict[str, ChannelInfo]:
     schemas: dict[int, str] = {}
     channels: list[Channel] = []
     with open(path, "rb") as f:

@@ -16,7 +16,9 @@ The engine's result depends on ``dt`` itself, not only on the time reached, so t
 advances in the recorder's increments: the output interval, taken as ``real_time_factor /
 publish_rate`` (the node), ``1 / publish_rate`` (``particle-sim run``) or, when neither rounds to
 the recorded stamp interval, that interval itself (``run --every S``); and a last, shorter step
-onto a stamp that is not a whole interval further (the end of ``run --duration``).
+onto a stamp that is not a whole interval further (the end of ``run --duration``). The re-run
+advances onto every ``/clock`` stamp (published every tick), so a bag whose cloud was recorded
+at a lower rate (``record.cloud_rate``) is re-run tick by tick and compared at its clouds.
 
 The node announces on ``~/events`` what changes a run from outside, and the bag holds those
 events in order: ``parameters`` (accepted run-time changes: applied to the re-run, and a new
@@ -55,6 +57,7 @@ __all__ = [
 PARAMETERS_METADATA = "particle_sim.parameters"
 PARTICLES_TOPIC = "/particle_sim/particles"
 INJECT_TOPIC = "/particle_sim/inject"
+CLOCK_TOPIC = "/clock"
 EVENTS_TOPIC = "/particle_sim/events"
 UNSUPPORTED_INPUTS = ("/particle_sim/inject_cloud", "/clicked_point")
 
@@ -239,7 +242,7 @@ def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> Resimula
     clock = _Clock(sim)
     decode = _Decoders()
     report = ResimulationReport()
-    topics = (PARTICLES_TOPIC, EVENTS_TOPIC, *UNSUPPORTED_INPUTS)
+    topics = (PARTICLES_TOPIC, EVENTS_TOPIC, CLOCK_TOPIC, *UNSUPPORTED_INPUTS)
     for topic, type_name, _, data in iter_messages(path, topics):
         if topic in UNSUPPORTED_INPUTS:
             raise ResimulationError(f"the bag has input on {topic}: only {INJECT_TOPIC} "
@@ -254,8 +257,11 @@ def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> Resimula
             else:
                 clock = _apply_control(sim, clock, event)
             continue
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = msg.clock if topic == CLOCK_TOPIC else msg.header.stamp
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         clock.advance_to(stamp_ns)
+        if topic == CLOCK_TOPIC:
+            continue
         report.frames += 1
         _compare(report, sim, cloud_to_array(msg), stamp_ns * 1e-9, tolerance)
     if report.frames == 0:

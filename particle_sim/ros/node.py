@@ -81,6 +81,7 @@ from ..engine.simulation import Simulation
 from ..engine.stepper import EXIT, HEADWALL, INVALID, WALL
 from ..physics.parameters import ParameterError, scenario
 from ..recording.mcap_writer import RecordingError
+from ..recording.thinning import FrameThinner
 from . import messages
 from .cdr import CdrWriter
 from .parameters import check_changes, declare_parameters
@@ -158,7 +159,7 @@ class ParticleSimNode(Node):
         self._progress: deque[tuple[float, float]] = deque()
         self._next_markers = 0.0
         self._next_diagnostics = 0.0
-        self._next_cloud_record = 0.0
+        self._cloud_thinner = FrameThinner()  # record.cloud_rate, in wall time
         self._mcap, self._rrd = self._open_recorders(params)
 
         self._pub_particles = self._publisher(PointCloud2, '~/particles', CLOUD_QOS)
@@ -283,17 +284,6 @@ class ParticleSimNode(Node):
                 self._mcap.write(topic, data, time.time_ns(), latched=latched)
             except RecordingError as exc:
                 self._recording_failed(exc)
-
-    def _cloud_recorded(self, wall: float) -> bool:
-        """Whether this tick's cloud is recorded: every tick, or at `record.cloud_rate` Hz of
-        wall time (the schedule advances by whole periods, so the mean rate is exact)."""
-        rate = self._param('record.cloud_rate')
-        if rate <= 0.0:
-            return True
-        if wall < self._next_cloud_record:
-            return False
-        self._next_cloud_record = max(self._next_cloud_record + 1.0 / rate, wall - 1.0 / rate)
-        return True
 
     def _report_bag_notices(self) -> None:
         """Splits the disk budget deleted, or a stop, as events and in the log."""
@@ -455,7 +445,7 @@ class ParticleSimNode(Node):
         clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
         self._send(self._pub_clock, serialize_message(clock))
         wall = time.monotonic()
-        record_cloud = self._cloud_recorded(wall)
+        record_cloud = self._cloud_thinner.keep(wall, self._param('record.cloud_rate'))
         self._send(self._pub_particles, messages.particle_cloud(
             ps.state, ps.diameter, ps.ids[:ps.n], stamp, self.frame_id), record_cloud)
         self._trails.update(ps.ids[:ps.n], ps.state[:3, :ps.n])
