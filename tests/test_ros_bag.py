@@ -9,6 +9,9 @@ import pytest
 import yaml
 from ros_client import connected_client, start_node, stop_node
 from rosbags.rosbag2 import Reader
+from test_replay_node import _intervene
+
+from particle_sim.recording.resimulate import resimulate
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -69,3 +72,54 @@ def test_node_records_a_split_bag_with_the_cloud_at_5_hz(colcon_install, ros_env
     assert span > 15
     assert 4.5 <= (len(cloud_times) - 1) / span <= 5.5
     assert counts['/clock'] > 5 * counts[PARTICLES]
+
+
+def test_node_bag_with_interventions_resimulates_from_the_thinned_cloud(
+        colcon_install, ros_env, tmp_path):
+    bag = tmp_path / 'resim'
+    proc = start_node(colcon_install, ros_env, 'real_time_factor:=0.05', f'record.bag:={bag}',
+                      'record.max_bag_size:=100000', 'record.cloud_rate:=5.0')
+    try:
+        with connected_client() as c:
+            _intervene(c)
+    finally:
+        out = stop_node(proc)
+    assert proc.returncode == 0, out
+    assert len(list(bag.glob('*.mcap'))) >= 2
+    report = resimulate(bag)
+    assert report.ok, report.mismatches[:5]
+    assert report.requests == 3 and report.frames >= 5 and report.max_deviation == 0.0
+
+
+@pytest.mark.parametrize('policy', ['delete_oldest', 'stop'])
+def test_node_disk_budget(colcon_install, ros_env, tmp_path, policy):
+    """2 000 particles (64 kB a cloud, ~2 MB/s recorded; no trails, whose marker alone would
+    be MBs) against a 1.5 MB budget."""
+    bag = tmp_path / policy
+    proc = start_node(colcon_install, ros_env, 'real_time_factor:=0.0001', f'record.bag:={bag}',
+                      'record.max_bag_size:=300000', 'record.max_disk:=1500000',
+                      f'record.disk_policy:={policy}', 'trail_length:=0')
+    try:
+        with connected_client() as c:
+            c.send(REQUEST.format(i=0).replace('count: 300', 'count: 2000'))
+            expected = 'recording_stopped' if policy == 'stop' else 'bag_split_deleted'
+            assert c.spin_until(lambda: c.of_type(expected), 20.0), c.events[-3:]
+            c.spin_for(2.5)
+            diagnostics = dict(c.diagnostics)
+            notices = c.of_type(expected)
+    finally:
+        out = stop_node(proc)
+    assert proc.returncode == 0, out
+    assert 'record.max_disk' in notices[0]['reason']
+    with Reader(bag) as reader:
+        assert sum(1 for _ in reader.messages()) == reader.message_count > 0
+    on_disk = sum(p.stat().st_size for p in bag.glob('*.mcap'))
+    assert on_disk <= 1_500_000 * 1.1  # payload budget; lz4 and the index add or take a little
+    if policy == 'stop':
+        assert diagnostics['recording'].startswith('stopped: record.max_disk')
+    else:
+        assert 2 <= int(diagnostics['bag_deleted_splits']) <= len(notices)  # a second apart
+        splits = [int(p.stem.rpartition('_')[2]) for p in bag.glob('*.mcap')]
+        assert len(splits) >= 4  # ~5 splits of 300 kB in 1.5 MB: deleted one at a time
+        assert diagnostics['recording'] == 'on'
+        assert not (bag / f'{policy}_0.mcap').exists()

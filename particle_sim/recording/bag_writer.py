@@ -21,8 +21,9 @@ finished split. The split that was open is readable up to its last closed chunk 
 
 Disk budget: with ``max_disk`` > 0 (bytes of message payload in the directory), a message that
 would pass it either ends recording (``disk_policy='stop'``: the open split is finished, later
-messages are dropped) or closes the open split and deletes the oldest finished splits until it
-fits (``'delete_oldest'``, a ring buffer). Each such action is reported in :attr:`notices`.
+messages are dropped) or deletes the oldest finished splits until it fits (``'delete_oldest'``,
+a ring buffer; an open split that alone fills the budget is finished first, so it goes next).
+Each such action is reported in :attr:`notices`.
 Failures are those of ``McapRecorder`` (:class:`RecordingError`, raised once).
 """
 
@@ -206,8 +207,8 @@ class BagRecorder:
             self.notices.append({"type": "recording_stopped", "path": str(self.path),
                                  "reason": f"record.max_disk ({self.max_disk} bytes) reached"})
             return False
-        if self._splits[-1].stats.message_count:
-            self._roll(None)
+        if len(self._splits) == 1 and self._splits[-1].stats.message_count:
+            self._roll(None)  # the open split alone fills the budget: it becomes the oldest
         while len(self._splits) > 1 and self._stored_bytes + nbytes > self.max_disk:
             oldest = self._splits.pop(0)
             self._stored_bytes -= oldest.payload_bytes
