@@ -6,8 +6,8 @@ ROS_DOMAIN_ID with localhost discovery, recording a rosbag2 bag directory (`reco
 
 - sends an injection request every second (log-uniform 1-50 um spread over the chamber, sized
   to hold about `--target-live` particles live; they exit), every tenth one 20 particles thrown
-  at the wall (wall impacts), and one malformed request a minute (it must be rejected, not
-  lost);
+  at the wall (wall impacts), and one malformed request a minute (`--bad-every`: it must be
+  rejected, not lost);
 - every `--every` seconds either pauses the node for 5 s or changes a run-time parameter
   (`forces.saffman`, alternately off and on);
 - logs, every `--log-every` seconds, one row to `OUT/soak.csv` (flushed, so a cut-short run keeps
@@ -188,7 +188,7 @@ def drive(args, client: SoakClient, proc: subprocess.Popen, bag: Path, out: Path
             if now >= next_request:
                 next_request += 1.0
                 i = len(sent_valid) + sent_bad
-                if i % 60 == 59:
+                if i % args.bad_every == args.bad_every - 1:
                     text, sent_bad = BAD_REQUEST.format(i=i), sent_bad + 1
                 elif i % 10 == 5:
                     text = WALL_REQUEST.format(i=i)
@@ -285,7 +285,7 @@ def plot(out: Path) -> None:
     fig.savefig(out / 'soak.png', dpi=100)
 
 
-def account(driven: dict, received: dict, bag: dict) -> dict:
+def account(driven: dict, received: dict, bag: dict, bad_every: int) -> dict:
     """Every request accounted for, every recorded message read: the checks, True when held."""
     d = driven['diagnostics']
     sent = len(driven['sent_valid']) + driven['sent_bad']
@@ -299,7 +299,8 @@ def account(driven: dict, received: dict, bag: dict) -> dict:
         'bag_read_equals_declared': bag['read'] == bag['declared']
         == bag['metadata_message_count'],
         'every_request_in_bag_once': bag['requests'] == Counter(
-            driven['sent_valid'] + [BAD_REQUEST.format(i=i) for i in range(59, sent, 60)]),
+            driven['sent_valid']
+            + [BAD_REQUEST.format(i=i) for i in range(bad_every - 1, sent, bad_every)]),
         'every_injection_in_bag_once': bag['injected_labels'] == labels,
     }
 
@@ -313,6 +314,8 @@ def main() -> None:
     parser.add_argument('--rtf', type=float, default=0.001, help='real_time_factor')
     parser.add_argument('--target-live', type=int, default=12000)
     parser.add_argument('--feed', type=int, default=250, help='particles per request at target')
+    parser.add_argument('--bad-every', type=int, default=60,
+                        help='every Nth request is malformed (it must be rejected)')
     parser.add_argument('--every', type=float, default=150.0,
                         help='s between interventions (pause, parameter change)')
     parser.add_argument('--log-every', type=float, default=60.0, help='s between rows')
@@ -342,7 +345,7 @@ def main() -> None:
             proc.send_signal(signal.SIGINT)
             returncode = proc.wait(timeout=300)
     bag_result = read_back(bag)
-    checks = account(driven, received, bag_result)
+    checks = account(driven, received, bag_result, args.bad_every)
     plot(args.out)
     summary = {
         'started': started, 'minutes': args.minutes, 'wall_s': round(driven['wall_s'], 1),
