@@ -105,7 +105,7 @@ def test_node_disk_budget(colcon_install, ros_env, tmp_path, policy):
             expected = 'recording_stopped' if policy == 'stop' else 'bag_split_deleted'
             assert c.spin_until(lambda: c.of_type(expected), 20.0), c.events[-3:]
             c.spin_for(2.5)
-            diagnostics = dict(c.diagnostics)
+            diagnostics, message = dict(c.diagnostics), c.diagnostics_message
             notices = c.of_type(expected)
     finally:
         out = stop_node(proc)
@@ -117,6 +117,7 @@ def test_node_disk_budget(colcon_install, ros_env, tmp_path, policy):
     assert on_disk <= 1_500_000 * 1.1  # payload budget; lz4 and the index add or take a little
     if policy == 'stop':
         assert diagnostics['recording'].startswith('stopped: record.max_disk')
+        assert 'recording stopped' in message
     else:
         assert 2 <= int(diagnostics['bag_deleted_splits']) <= len(notices)  # a second apart
         splits = [int(p.stem.rpartition('_')[2]) for p in bag.glob('*.mcap')]

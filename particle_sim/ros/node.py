@@ -369,7 +369,9 @@ class ParticleSimNode(Node):
         behind = not self.paused and (p99 > period_ms or achieved < 0.9 * requested)
         problems = [text for bad, text in ((behind, 'falling behind real time'),
                                            (shedding, 'overloaded: shedding requests'),
-                                           (bool(self._recording_error), 'recording failed'))
+                                           (bool(self._recording_error), 'recording ' + (
+                                               'stopped' if self._recording_error.startswith(
+                                                   'stopped') else 'failed')))
                     if bad]
         values = {
             'live_particles': self.sim.particles.n, 'sim_time_s': f'{self.sim.t:.6f}',
