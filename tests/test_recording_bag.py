@@ -203,3 +203,37 @@ def test_unwritable_parent_is_a_recording_error(tmp_path):
             BagRecorder(parent / "bag")
     finally:
         parent.chmod(0o700)
+
+
+def test_a_latched_message_that_splits_is_written_once(tmp_path):
+    cloud = serialize_message(make_cloud(3000, 0.0))
+    bag = open_bag(tmp_path / "latched", max_bag_size=len(outline()) + len(cloud))
+    t0 = 1_700_000_000_000_000_000
+    bag.write(MARKERS, outline(), t0, latched=True)
+    bag.write(PARTICLES, cloud, t0 + 1)  # fills split 0
+    newer = outline() + b"\0\0\0\0"
+    bag.write(MARKERS, newer, t0 + 2, latched=True)  # opens split 1
+    bag.write(EVENTS, event(0), t0 + 3)
+    bag.write(PARTICLES, cloud, t0 + 4)  # opens split 2
+    bag.close()
+    splits = [[(m.topic, m.data) for m in iter_messages(p)] for p in bag.splits]
+    assert splits[1] == [(MARKERS, newer), (EVENTS, event(0))]
+    assert splits[2][0] == (MARKERS, newer) and len(splits[2]) == 2
+
+
+def test_metadata_counts_what_the_files_hold_after_an_interrupted_write(tmp_path, monkeypatch):
+    """SIGINT's KeyboardInterrupt can land between a split's file write and the bag's own
+    bookkeeping: metadata.yaml still declares exactly the messages the files hold."""
+    bag = open_bag(tmp_path / "interrupted", max_bag_size=200_000)
+    record_run(bag, 10)
+
+    def interrupt(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bag._splits[-1].stats, "add", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        bag.write(EVENTS, event(99), 1_800_000_000_000_000_000)
+    bag.close()
+    with Reader(tmp_path / "interrupted") as reader:
+        assert sum(1 for _ in reader.messages()) == reader.message_count
+        assert sum(1 for c, _, _ in reader.messages() if c.topic == EVENTS) == 11

@@ -46,9 +46,9 @@ DISK_POLICIES = ("delete_oldest", "stop")
 
 @dataclass
 class _Split:
-    stats: FileStats
-    recorder: McapRecorder
-    payload_bytes: int = 0
+    stats: FileStats  # the caller's view, for the split decisions; metadata.yaml has
+    recorder: McapRecorder  # recorder.written: what the file holds, even if a write was
+    payload_bytes: int = 0  # interrupted (SIGINT's KeyboardInterrupt) between file and stats
     finished: bool = False  # closed by the closer thread and listed in metadata.yaml
 
 
@@ -154,15 +154,15 @@ class BagRecorder:
         with self._lock:
             if topic not in self._topics:
                 raise ValueError(f"topic {topic!r} not registered: call add_topic() first")
-            if latched:
-                self._latched[topic] = data
             if self.max_disk and self._stored_bytes + len(data) > self.max_disk:
                 if not self._make_room(len(data)):
                     return
             split = self._splits[-1]
             if split.stats.message_count and self._split_is_full(split, len(data), log_time_ns):
-                split = self._roll(log_time_ns)
+                split = self._roll(log_time_ns, skip=topic)
             self._write_to(split, topic, data, log_time_ns, publish_time_ns)
+            if latched:
+                self._latched[topic] = data
 
     def write_message(self, topic: str, msg: object, log_time_ns: int) -> None:
         """Serialise an rclpy message and :meth:`write` it."""
@@ -219,18 +219,17 @@ class BagRecorder:
                                  "reason": f"record.max_disk ({self.max_disk} bytes)"})
         return True
 
-    def _roll(self, log_time_ns: int | None) -> _Split:
-        """Hand the open split to the closer and open the next, with the latched messages
-        (logged at ``log_time_ns``, or when the next message comes if None)."""
+    def _roll(self, log_time_ns: int | None, skip: str | None = None) -> _Split:
+        """Hand the open split to the closer and open the next, with the latched messages but
+        ``skip``'s (the topic about to be written) logged at ``log_time_ns``, or when the next
+        message comes if None."""
         self._closer.put(self._splits[-1])
         split = self._open_split()
         if log_time_ns is not None:
-            self._repeat_latched(split, log_time_ns)
+            for topic, data in self._latched.items():
+                if topic != skip:
+                    self._write_to(split, topic, data, log_time_ns, None)
         return split
-
-    def _repeat_latched(self, split: _Split, log_time_ns: int) -> None:
-        for topic, data in self._latched.items():
-            self._write_to(split, topic, data, log_time_ns, None)
 
     def _open_split(self) -> _Split:
         stats = FileStats(f"{self.name}_{self._next_index}.mcap")
@@ -290,7 +289,7 @@ class BagRecorder:
 
     def _write_metadata(self) -> None:
         with self._lock:
-            files = [s.stats for s in self._splits if s.finished]
+            files = [s.recorder.written for s in self._splits if s.finished]
             topics = list(self._topics.values())
             tree = bag_metadata(topics, files)
         write_metadata(self.path, tree)

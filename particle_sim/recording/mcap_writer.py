@@ -31,6 +31,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
+from .bag_metadata import FileStats
 from .schemas import message_definition, type_hash
 
 __all__ = ["MAX_QUEUED_BYTES", "McapRecorder", "RecordingError", "qos_profile_yaml"]
@@ -79,6 +80,8 @@ class McapRecorder:
 
     ``metadata`` (name -> {key: value}) is written and flushed at once, so it survives a killed
     writer. ``compression`` is ``'zstd'``, ``'lz4'`` or ``'none'``; ``chunk_size`` in bytes.
+    ``written`` counts the messages handed to the file (per topic, first and last log time) as
+    the writer thread writes them: final after :meth:`close`.
     """
 
     def __init__(
@@ -103,6 +106,8 @@ class McapRecorder:
         self._put_lock = threading.Lock()
         self._bytes_in = 0  # written only under _put_lock
         self._bytes_out = 0  # written only by the worker
+        self._topics: dict[int, str] = {}  # channel id -> topic, the worker's
+        self.written = FileStats(self.path.name)  # messages in the file: the worker counts them
         try:
             self._file = open(self.path, "wb")
         except OSError as exc:
@@ -279,12 +284,14 @@ class McapRecorder:
     ) -> None:
         if self._writer.register_channel(topic, "cdr", schema_id, metadata) != channel_id:
             raise RuntimeError("mcap writer numbered channels differently")
+        self._topics[channel_id] = topic
 
     def _add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int
     ) -> None:
         before = self._file.tell()
         self._writer.add_message(channel_id, log_time, data, publish_time, sequence)
+        self.written.add(self._topics[channel_id], log_time)
         if self._file.tell() != before:  # the writer closed a chunk: push it to the OS
             self._file.flush()
 
