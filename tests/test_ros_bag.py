@@ -2,6 +2,8 @@
 thousands of live particles for ~20 s, SIGINT, then rosbags reads the directory back."""
 
 import json
+import resource
+import signal
 from collections import Counter
 
 import numpy as np
@@ -11,6 +13,8 @@ from ros_client import connected_client, start_node, stop_node
 from rosbags.rosbag2 import Reader
 from test_replay_node import _intervene
 
+from particle_sim.recording.bag_metadata import read_bag_files
+from particle_sim.recording.mcap_reader import iter_messages
 from particle_sim.recording.resimulate import resimulate
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -128,3 +132,50 @@ def test_node_disk_budget(colcon_install, ros_env, tmp_path, policy):
         assert len(splits) >= 4  # ~5 splits of 300 kB in 1.5 MB: deleted one at a time
         assert diagnostics['recording'] == 'on'
         assert not (bag / f'{policy}_0.mcap').exists()
+
+
+def test_sigkill_leaves_a_bag_that_opens_to_its_last_finished_split(
+        colcon_install, ros_env, tmp_path):
+    bag = tmp_path / 'killed'
+    proc = start_node(colcon_install, ros_env, 'real_time_factor:=0.0002', f'record.bag:={bag}',
+                      'record.max_bag_size:=1000000')
+    try:
+        with connected_client() as c:
+            c.send(REQUEST.format(i=0).replace('count: 300', 'count: 2000'))
+            assert c.spin_until(lambda: len(list(bag.glob('*.mcap'))) >= 4, 30.0)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=10)
+    assert proc.returncode == -signal.SIGKILL
+    listed, unlisted = read_bag_files(bag)
+    assert len(listed) >= 2 and unlisted
+    with Reader(bag) as reader:
+        listed_messages = sum(1 for _ in reader.messages())
+        assert listed_messages == reader.message_count > 0
+    assert len(list(iter_messages(bag))) >= listed_messages  # + the open split to its chunks
+
+
+def test_disk_full_stops_the_bag_not_the_node(colcon_install, ros_env, tmp_path):
+    """RLIMIT_FSIZE (1 MiB a file) stands in for a full disk; the splits are larger."""
+    bag = tmp_path / 'full'
+    limit = 1 << 20
+
+    def small_disk() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    proc = start_node(colcon_install, ros_env, 'real_time_factor:=0.0002', f'record.bag:={bag}',
+                      'record.max_bag_size:=5000000', preexec_fn=small_disk)
+    try:
+        with connected_client() as c:
+            c.send(REQUEST.format(i=0).replace('count: 300', 'count: 2000'))
+            assert c.spin_until(lambda: c.of_type('recording_failed'), 40.0)
+            assert 'write failed' in c.of_type('recording_failed')[0]['reason']
+            c.send(REQUEST.format(i=1))
+            assert c.spin_until(lambda: c.labelled('bag1', {'injected'}), 10.0)
+    finally:
+        out = stop_node(proc)
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out
+    assert yaml.safe_load((bag / 'metadata.yaml').read_text())  # still a valid file
+    assert any(m.topic == PARTICLES for m in iter_messages(bag))  # to the last chunk
