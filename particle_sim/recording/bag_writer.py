@@ -47,8 +47,9 @@ DISK_POLICIES = ("delete_oldest", "stop")
 @dataclass
 class _Split:
     stats: FileStats  # the caller's view, for the split decisions; metadata.yaml has
-    recorder: McapRecorder  # recorder.written: what the file holds, even if a write was
-    payload_bytes: int = 0  # interrupted (SIGINT's KeyboardInterrupt) between file and stats
+    recorder: McapRecorder | None  # recorder.written: what the file holds, even if a write was
+    written: FileStats  # interrupted (SIGINT's KeyboardInterrupt) between file and stats
+    payload_bytes: int = 0
     finished: bool = False  # closed by the closer thread and listed in metadata.yaml
 
 
@@ -238,7 +239,7 @@ class BagRecorder:
                                 **self._options)
         for t in self._topics.values():
             recorder.add_topic(t.name, t.type, t.qos)
-        split = _Split(stats, recorder)
+        split = _Split(stats, recorder, recorder.written)
         self._splits.append(split)
         return split
 
@@ -277,9 +278,9 @@ class BagRecorder:
             try:
                 if isinstance(item, Path):
                     item.unlink(missing_ok=True)
-                else:
+                elif item.recorder is not None:  # not finished already
                     item.recorder.close()
-                    item.finished = True
+                    item.recorder, item.finished = None, True  # only its counts are kept
                 self._write_metadata()
             except OSError as exc:  # RecordingError from close, or the metadata write
                 with self._lock:
@@ -289,7 +290,7 @@ class BagRecorder:
 
     def _write_metadata(self) -> None:
         with self._lock:
-            files = [s.recorder.written for s in self._splits if s.finished]
+            files = [s.written for s in self._splits if s.finished]
             topics = list(self._topics.values())
             tree = bag_metadata(topics, files)
         write_metadata(self.path, tree)
