@@ -39,6 +39,11 @@ application) they make a recorded bag re-simulable (`particle-sim replay --resim
 
 Recording: with `record.mcap` set, every published message is written to the MCAP as the bytes
 that were published, with the wall clock as log time, and every injection input as received;
+`record.bag` writes the same messages to a rosbag2 bag directory split by `record.max_bag_size` /
+`record.max_bag_duration` (the latched outline repeated in every split), within `record.max_disk`
+(`record.disk_policy`: splits deleted or recording stopped, announced on `~/events`, counted in
+/diagnostics); `record.cloud_rate` thins the recorded `~/particles` (and the .rrd's particles)
+to that rate of wall time, never the published stream;
 with `record.rrd` set, particles, trails, impacts and the live/impact/confinement series go to a
 Rerun recording. Both are closed on shutdown (SIGINT, SIGTERM). A recording that cannot be
 opened stops the node at start (exit status 2, "cannot record: ..." in the log); one that fails
@@ -77,6 +82,7 @@ from ..engine.simulation import Simulation
 from ..engine.stepper import EXIT, HEADWALL, INVALID, WALL
 from ..physics.parameters import ParameterError, scenario
 from ..recording.mcap_writer import RecordingError
+from ..recording.thinning import FrameThinner
 from . import messages
 from .cdr import CdrWriter
 from .parameters import check_changes, declare_parameters
@@ -85,6 +91,11 @@ MAX_QUEUED_REQUESTS = 1000
 REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
 ENGINE_BUDGET = 0.5  # fraction of the tick period the engine may take to advance
 MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 2^this
+# Tracer steps per particle in an advance below which a shorter advance saves nothing: every
+# particle takes at least one step to reach the tick's time (bench/soak.py: at ~15 000 live
+# particles one step each filled the budget, and shortening the advance drove the achieved
+# real-time factor to 1e-9 without making the tick any shorter).
+MIN_STEPS_TO_DIVIDE = 1.5
 MAX_REJECTION_KEYS = 64  # distinct (source, field) counters; field names come from the input
 # Log lines per source and second before the rest are summarised. rclpy's logger inspects the
 # caller's frame on every call (~0.3 ms, even when throttled), so a flood must not reach it.
@@ -153,6 +164,7 @@ class ParticleSimNode(Node):
         self._progress: deque[tuple[float, float]] = deque()
         self._next_markers = 0.0
         self._next_diagnostics = 0.0
+        self._cloud_thinner = FrameThinner()  # record.cloud_rate, in wall time
         self._mcap, self._rrd = self._open_recorders(params)
 
         self._pub_particles = self._publisher(PointCloud2, '~/particles', CLOUD_QOS)
@@ -201,13 +213,24 @@ class ParticleSimNode(Node):
 
     def _open_recorders(self, params: dict[str, Any]):
         mcap = rrd = None
+        meta = {'particle_sim.parameters': {
+            name: value if isinstance(value, str) else json.dumps(value)
+            for name, value in params.items()}}
+        if params['record.mcap'] and params['record.bag']:
+            raise ParameterError('record.bag', 'record.mcap is set too: record one of them')
         if params['record.mcap']:
             from ..recording.mcap_writer import McapRecorder
 
-            meta = {name: value if isinstance(value, str) else json.dumps(value)
-                    for name, value in params.items()}
             mcap = McapRecorder(params['record.mcap'], compression=MCAP_COMPRESSION,
-                                metadata={'particle_sim.parameters': meta})
+                                metadata=meta)
+        if params['record.bag']:
+            from ..recording.bag_writer import BagRecorder
+
+            mcap = BagRecorder(params['record.bag'], max_bag_size=params['record.max_bag_size'],
+                               max_bag_duration=params['record.max_bag_duration'],
+                               max_disk=params['record.max_disk'],
+                               disk_policy=params['record.disk_policy'],
+                               compression=MCAP_COMPRESSION, metadata=meta)
         if params['record.rrd'] or params['record.web_port']:
             from ..recording.rerun_recorder import RerunRecorder, web_viewer_url
 
@@ -258,17 +281,29 @@ class ParticleSimNode(Node):
 
     # -- output ---------------------------------------------------------------------------------
 
-    def _send(self, pub, data: bytes) -> None:
-        """Publish CDR bytes and record the same bytes."""
+    def _send(self, pub, data: bytes, record: bool = True, latched: bool = False) -> None:
+        """Publish CDR bytes and (if `record`) record the same bytes; `latched` ones are
+        repeated at the head of every bag split."""
         pub.publish(data)
-        self._record(pub.topic_name, data)
+        if record:
+            self._record(pub.topic_name, data, latched)
 
-    def _record(self, topic: str, data: bytes) -> None:
+    def _record(self, topic: str, data: bytes, latched: bool = False) -> None:
         if self._mcap is not None:
             try:
-                self._mcap.write(topic, data, time.time_ns())
+                self._mcap.write(topic, data, time.time_ns(), latched=latched)
             except RecordingError as exc:
                 self._recording_failed(exc)
+
+    def _report_bag_notices(self) -> None:
+        """Splits the disk budget deleted, or a stop, as events and in the log."""
+        notices = getattr(self._mcap, 'notices', None)
+        while notices:
+            notice = {**notices.pop(0), 't': self.sim.t}
+            self.get_logger().warning(f'bag: {notice}')
+            if notice['type'] == 'recording_stopped':
+                self._recording_error = f'stopped: {notice["reason"]}'
+            self._event(notice)
 
     def _record_input(self, sub, msg) -> None:
         if self._mcap is not None:
@@ -313,7 +348,7 @@ class ParticleSimNode(Node):
         sc = self.sim.scenario
         specs = messages.chamber_outline(sc.radius, sc.length)
         self._send(self._pub_chamber, messages.marker_array(specs, _ns(self.sim.t),
-                                                            self.frame_id))
+                                                            self.frame_id), latched=True)
 
     def _publish_markers(self, stamp: int) -> None:
         ps = self.sim.particles
@@ -349,7 +384,9 @@ class ParticleSimNode(Node):
         behind = not self.paused and (p99 > period_ms or achieved < 0.9 * requested)
         problems = [text for bad, text in ((behind, 'falling behind real time'),
                                            (shedding, 'overloaded: shedding requests'),
-                                           (bool(self._recording_error), 'recording failed'))
+                                           (bool(self._recording_error), 'recording ' + (
+                                               'stopped' if self._recording_error.startswith(
+                                                   'stopped') else 'failed')))
                     if bad]
         values = {
             'live_particles': self.sim.particles.n, 'sim_time_s': f'{self.sim.t:.6f}',
@@ -369,6 +406,9 @@ class ParticleSimNode(Node):
             'wall_impacts': c['wall_impact'], 'headwall': c['headwall'], 'exits': c['exit'],
             'invalid': c['invalid'],
             'recording': self._recording_error or ('on' if self._mcap is not None else 'off'),
+            **({'bag_splits': len(self._mcap.splits),
+                'bag_deleted_splits': self._mcap.deleted_splits}
+               if hasattr(self._mcap, 'splits') else {}),
             **dict(sorted(self._rejections.items())),
         }
         status = DiagnosticStatus(
@@ -424,12 +464,14 @@ class ParticleSimNode(Node):
         clock = ClockMsg()
         clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
         self._send(self._pub_clock, serialize_message(clock))
-        self._send(self._pub_particles, messages.particle_cloud(
-            ps.state, ps.diameter, ps.ids[:ps.n], stamp, self.frame_id))
-        self._trails.update(ps.ids[:ps.n], ps.state[:3, :ps.n])
-        if self._rrd is not None:
-            self._record_rrd()
         wall = time.monotonic()
+        record_cloud = self._cloud_thinner.keep(wall, self._param('record.cloud_rate'))
+        self._send(self._pub_particles, messages.particle_cloud(
+            ps.state, ps.diameter, ps.ids[:ps.n], stamp, self.frame_id), record_cloud)
+        self._trails.update(ps.ids[:ps.n], ps.state[:3, :ps.n])
+        if self._rrd is not None and record_cloud:
+            self._record_rrd()
+        self._report_bag_notices()
         self._progress.append((wall, sim.t))
         while wall - self._progress[0][0] > RTF_WINDOW:
             self._progress.popleft()
@@ -443,17 +485,20 @@ class ParticleSimNode(Node):
 
     def _advance(self) -> None:
         """Advance the engine by real_time_factor / publish_rate over 2^k: k grows by one after
-        an advance that took more than ENGINE_BUDGET of the tick period and shrinks by one after
-        one that took less than a third of it, so the tick stays bounded and the achieved
-        real-time factor in /diagnostics falls instead. (Powers of two, so a re-simulation
-        recovers the exact step from the recorded stamps.)"""
+        an advance that took more than ENGINE_BUDGET of the tick period (unless its particles
+        took fewer than MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips
+        periods) and shrinks by one after one that took less than a third of it, so the tick
+        stays bounded and the achieved real-time factor in /diagnostics falls instead. (Powers
+        of two, so a re-simulation recovers the exact step from the recorded stamps.)"""
         sim = self.sim
         dt = self._param('real_time_factor') / self._rate() / 2**self._tick_division
-        steps = sim.accepted_steps, sim.rejected_steps
+        steps, live = (sim.accepted_steps, sim.rejected_steps), sim.particles.n
         start = time.perf_counter()
         batch = sim.advance(dt)
         used = (time.perf_counter() - start) * self._rate()  # fraction of the period
-        if used > ENGINE_BUDGET and self._tick_division < MAX_TICK_DIVISION:
+        taken = sim.accepted_steps + sim.rejected_steps - sum(steps)
+        if (used > ENGINE_BUDGET and self._tick_division < MAX_TICK_DIVISION
+                and taken > MIN_STEPS_TO_DIVIDE * live):
             self._tick_division += 1
         elif used < ENGINE_BUDGET / 3 and self._tick_division > 0:
             self._tick_division -= 1
