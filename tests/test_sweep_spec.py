@@ -128,3 +128,17 @@ def test_bracket_ends_and_monotonicity_are_checked():
     assert monotone_violations(b, [10e-6, 20e-6, 40e-6], [False, True, True]) == [20e-6]
     assert monotone_violations(b, [31e-6, 40e-6], [True, False]) == [40e-6]
     assert Bracket(1e-6, 100e-6, 0).steps_to(0.1e-6) == 10
+
+
+def test_threshold_rows_and_problems():
+    from particle_sim.sweeps.tasks import Bisection
+    from particle_sim.sweeps.threshold import PointThreshold
+
+    clean = PointThreshold(0, Bisection(Bracket(30e-6, 30.05e-6, 20)))
+    assert clean.row() == [30.05e-6, 30e-6, 30.05e-6, 20] and clean.problem() is None
+    bumpy = PointThreshold(1, Bisection(Bracket(30e-6, 30.05e-6, 20), violations=(40e-6,)))
+    assert 'not monotone' in bumpy.problem() and '4e-05 m' in bumpy.problem()
+    assert bumpy.row() == clean.row()  # the bisection's answer is kept, and reported
+    empty = PointThreshold(2, Bisection(Bracket(1e-6, 2e-5, 2), problem='threshold.max ...'))
+    assert empty.problem() == 'threshold.max ...'
+    assert all(v != v for v in empty.row()[:3]) and empty.row()[3] == 2
