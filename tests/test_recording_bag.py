@@ -4,7 +4,6 @@ the disk budget, and bad input."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -193,16 +192,10 @@ def test_refuses_a_directory_with_files_and_bad_arguments(tmp_path):
     bag.close()
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores directory permissions")
-def test_unwritable_parent_is_a_recording_error(tmp_path):
-    parent = tmp_path / "ro"
-    parent.mkdir()
-    parent.chmod(0o500)
-    try:
-        with pytest.raises(RecordingError):
-            BagRecorder(parent / "bag")
-    finally:
-        parent.chmod(0o700)
+def test_unwritable_parent_is_a_recording_error():
+    """/proc refuses a new directory even to root (who ignores permission bits)."""
+    with pytest.raises(RecordingError, match="particle_sim_bag"):
+        BagRecorder("/proc/particle_sim_bag")
 
 
 def test_a_latched_message_that_splits_is_written_once(tmp_path):
