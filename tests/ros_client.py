@@ -142,8 +142,9 @@ class Client:
         req = SetParameters.Request(parameters=[ParameterMsg(name=msg.name, value=msg.value)])
         return self.call(self.set_parameters, req).results[0]
 
-    def wait_for_node(self, timeout: float = 30.0) -> bool:
-        """Until the node publishes clouds and listens on `~/inject`."""
+    def wait_for_node(self, timeout: float = 90.0) -> bool:
+        """Until the node publishes clouds and listens on `~/inject` (a node started right after
+        a fresh build first compiles the tracer: over 30 s on a loaded 2-core machine)."""
         return self.spin_until(
             lambda: self.cloud is not None and self.inject.get_subscription_count() > 0, timeout)
 
