@@ -13,7 +13,7 @@ QoS (all reliable, volatile unless said):
 - `~/particles` depth 5: reliable, so a bag or a test sees every frame while the queue stays
   shallow (a slow subscriber gets the newest frames, not a growing backlog); best-effort
   subscribers (RViz's sensor preset) match too.
-- `~/markers` depth 2 for particles/trails/impacts, plus a second, transient-local depth-1
+- `~/markers` depth 2 for particles/trails/impacts/fates, plus a second, transient-local depth-1
   publisher on the same topic for the chamber outline (latched: a late RViz still gets it).
 - `~/events` depth 1000: a boundary crossing of many particles arrives as a burst.
 - `/diagnostics` depth 10, `/clock` depth 1; `~/inject` and `/clicked_point` reliable and
