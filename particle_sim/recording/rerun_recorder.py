@@ -143,7 +143,9 @@ class RerunRecorder:
 
     ``path`` is a file path, a viewer URL (:func:`is_viewer_url`) or empty; ``serve_web`` (a
     port, 0 = off) also serves Rerun's web viewer on http://localhost:PORT, fed by a gRPC server
-    on PORT + 1 (both on 127.0.0.1: forward the ports to watch from another machine).
+    on PORT + 1. The stream binds 127.0.0.1 only (forward PORT + 1 to watch from another
+    machine); Rerun's page server has no bind option and listens on every interface, but it
+    serves only the viewer's code, not data.
     """
 
     max_trails = MAX_TRAILS  # trails worth logging per call (a caller may pass fewer)
