@@ -98,11 +98,16 @@ class _Watcher:
         self.fig: list[dict] = []
         self.t = 0.0
         self.t_first: float | None = None  # simulation time of the first injection, s
+        self.events_received = 0
+        self.t_stop: float | None = None  # once set, later events are not the demo's
         node.create_subscription(String, f'/{NODE}/events', self.on_event, 1000)
-        node.create_subscription(Clock, '/clock', self.on_clock, 10)
+        self.clock = node.create_subscription(Clock, '/clock', self.on_clock, 10)
 
     def on_event(self, msg) -> None:
         event = json.loads(msg.data)
+        if self.t_stop is not None and event.get('t', 0.0) > self.t_stop:
+            return
+        self.events_received += 1
         kind = event['type']
         if kind in ('injected', 'rejected'):
             self.answered += 1
@@ -186,12 +191,30 @@ def run(args: argparse.Namespace) -> int:
                     watcher.done >= watcher.injected and done_waves == len(waves)
                     or watcher.elapsed >= args.max_sim_time):
                 break
+        _drain(node, watcher)
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
         _stop(proc)
     _summary(watcher, params_file, run_dir)
     return 0 if proc.returncode == 0 else 1
+
+
+def _drain(node, watcher: _Watcher, quiet: float = 0.3, limit: float = 5.0) -> None:
+    """Take the events already delivered before stopping: spin_once runs one callback at a
+    time, so a /clock past the end can be taken while older events still wait in their
+    queue. The clock is no longer followed and events after the stop's simulation time are
+    left out (the summary is of the run up to the stop); returns once no event arrived for
+    `quiet` s (at most `limit` s)."""
+    import rclpy
+
+    node.destroy_subscription(watcher.clock)
+    watcher.t_stop = watcher.t
+    deadline, last, seen = time.monotonic() + limit, time.monotonic(), watcher.events_received
+    while time.monotonic() < deadline and time.monotonic() - last < quiet:
+        rclpy.spin_once(node, timeout_sec=0.02)
+        if watcher.events_received != seen:
+            seen, last = watcher.events_received, time.monotonic()
 
 
 def _waves(period: float, end: float) -> list[float]:
