@@ -163,13 +163,12 @@ class RerunRecorder:
         if kind not in _KINDS:
             raise ValueError(f"kind must be one of {sorted(_KINDS)}: {kind!r}")
         self.path = os.fspath(path)
-        self._view = (kind, chamber_radius, chamber_length)
         self._stream = rr.RecordingStream(
             application_id="particle_sim", recording_id=recording_id or str(uuid.uuid4())
         )
-        self._is_file = bool(self.path) and not is_viewer_url(self.path)
+        is_file = bool(self.path) and not is_viewer_url(self.path)
         sinks: list[Any] = []
-        if self._is_file:
+        if is_file:
             sinks.append(rr.FileSink(self.path))
         elif self.path:
             sinks.append(rr.GrpcSink(self.path))
@@ -177,7 +176,8 @@ class RerunRecorder:
             sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=serve_web + 1))
         if not sinks:
             raise ValueError("RerunRecorder: neither a path nor serve_web given")
-        blueprint = _blueprint(*self._view, live=len(sinks) > self._is_file)
+        live = bool(serve_web) or not is_file  # a viewer watches: follow the newest data
+        blueprint = _blueprint(kind, chamber_radius, chamber_length, live=live)
         try:
             self._stream.set_sinks(*sinks, default_blueprint=blueprint)
             if serve_web:
