@@ -24,6 +24,7 @@ from particle_sim.physics.params_file import read_params_file
 REPO = Path(__file__).resolve().parents[1]
 OTHER_FORCES = ('faxen', 'virtual_mass', 'pressure_gradient', 'saffman', 'gravity')
 SIZES = {'bv': (1e-6, 5e-6, 25e-6, 50e-6), 'srm': (10e-6, 100e-6, 500e-6)}
+MAX_STEP = 1e-2
 TOLERANCES = tuple(10.0**-k for k in range(4, 11))
 
 
@@ -31,7 +32,7 @@ def fate(chamber: str, forces: str, diameter: float, tolerance: float) -> dict:
     """The fate event of the case's particle (SPEC §6 fields, `steps`)."""
     name = 'bv_thesis.yaml' if chamber == 'bv' else 'srm_reference.yaml'
     params = read_params_file(REPO / 'msg_configs' / name)
-    params.update({'forces.drag_law': 'schiller_naumann', 'tolerance': tolerance,
+    params.update({'forces.drag_law': 'schiller_naumann', 'tolerance': tolerance, 'max_step': MAX_STEP,
                    **{f'forces.{f}': forces == 'all' for f in OTHER_FORCES}})
     sim = Simulation(scenario(params))
     a = sim.scenario.radius

@@ -35,8 +35,8 @@ particle_sim:
     gravity: [0.0, 0.0, -9.81]
     wall_contact: center
     wall_radius_ratio: 1.0
-    max_step: 1.0e-4
-    tolerance: 1.0e-8
+    max_step: 1.0e-2
+    tolerance: 1.0e-9
     publish_rate: 30.0
     real_time_factor: 0.01
     max_particles: 200000

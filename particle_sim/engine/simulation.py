@@ -68,6 +68,7 @@ class Simulation:
         g[stepper.MAX_STEP] = p['max_step']
         g[stepper.STEP_FRACTION] = p['step_fraction']
         g[stepper.TOLERANCE] = p['tolerance']
+        g[stepper.AXIS_RADIUS] = stepper.AXIS_RADIUS_RATIO * sc.radius
         self._g = g
         self.particles.max_particles = p['max_particles']
 

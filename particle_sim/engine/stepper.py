@@ -1,14 +1,32 @@
-"""The particle integrator: an error-controlled exponential Runge–Kutta method in Cartesian
-coordinates, in position and slip (docs/TRACER.md).
+"""The particle integrator: an error-controlled exponential Runge–Kutta method in the
+meridional plane, in position and slip (docs/TRACER.md).
 
 Each particle obeys x' = v, v' = lambda(w) w + a(x, w) with the slip w = u(x) - v, lambda =
 f / tau_eff (drag, thesis eq. 2.20, 2.23; a: the other forces of chapter 2, `physics.forces`).
-The tracer integrates (x, w): x' = u - w, w' = G (u - w) - lambda(w) w - a, G = grad u. Over one
-step the drag slope lambda_n = d(f |w|)/d|w| / tau_eff at the start is frozen into the linear
-part L = [[0, -1], [0, -lambda_n]] (per component), the remainder being
-N = (u(x), (lambda_n - lambda(w)) w + G (u - w) - a). The step is the stiff-order-4 exponential
-Runge–Kutta method of Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19), whose
-coefficients are combinations of
+Both flows are axisymmetric, so a particle is integrated in (r, theta, z) with its slip in the
+local basis (e_r, e_theta, e_z): the gas there depends on (r, z) only, and the swirl costs no
+steps. With theta' = v_theta / r, the slip obeys
+
+    w' = G (u - w) - lambda(w) w - a + theta' (w_theta, -w_r, 0),
+
+G the gradient in the local basis (`flows.axisymmetric.meridional_sample`: it carries the frame
+terms -u_theta / r, u_r / r), the last term the turning of the basis (together they give the
+centrifugal v_theta^2 / r and Coriolis v_r v_theta / r terms of the cylindrical equations).
+Within a step theta is carried as the arc psi = r_n (theta - theta_n), r_n the radius at the
+step's start, so that psi' = -w_theta + (r_n / r) u_theta + (1 - r_n / r) w_theta has the same
+linear part as r' = u_r - w_r and z' = u_z - w_z, and the error norm measures r dtheta.
+
+Near the axis (r < `AXIS_RADIUS_RATIO` a, where theta' = v_theta / r of a particle passing the
+axis is unbounded) the particle is integrated in Cartesian coordinates in a frame turning at the
+gas's local rotation rate Omega = (curl u)_z / 2 (zero in the SRM): x' = u - Omega x e_z - w,
+w' = G (u - w) - lambda w - a + Omega (w_y, -w_x, 0), gravity turned with the frame. Nothing
+there divides by r, and a particle that co-rotates with the core costs no steps either.
+
+Over one step the drag slope lambda_n = d(f |w|)/d|w| / tau_eff at the start is frozen into the
+linear part L = [[0, -1], [0, -lambda_n]] (per component pair (position, slip)), the rest being
+the explicit remainder N. The step is the stiff-order-4 exponential Runge–Kutta method of
+Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19), whose coefficients are
+combinations of
 
     phi_k(c hL) = [[1/k!, -c h phi_{k+1}(c z)], [0, phi_k(c z)]],   z = -lambda_n h,
 
@@ -18,25 +36,27 @@ lambda h -> 0 the scheme is a classical fourth-order Runge–Kutta method.
 Error control: the embedded solution replaces the fourth stage N4 (the one at t + h) in the
 final combination by N5 = N at the step's result (first same as last: that gas sample is the
 next step's first), a third-order exponential method; the estimate b_4(hL) (N4 - N5), positions
-by a and slips by max(U, lambda_n a), over `tolerance`, drives a PI controller per particle
-(h_new = h 0.9 err^-0.175 err_prev^0.1, bounded to [0.2, 5] h); a step with err > 1 is rejected
-and retried shorter. Each particle keeps its step across calls and counts its accepted and
-rejected steps. `max_step` caps the step; `step_fraction` > 0 adds the first version's bound
-step_fraction / |grad u| (off by default). Particles are independent (one-way coupling), so the
-loop runs in parallel and the result does not depend on the thread count.
+(r, psi, z or x, y, z) by a and slips by max(U, lambda_n a), over `tolerance`, drives a PI
+controller per particle (h_new = h 0.9 err^-0.175 err_prev^0.1, bounded to [0.2, 5] h); a step
+with err > 1 is rejected and retried shorter. Each particle keeps its step across calls and
+counts its accepted and rejected steps. `max_step` caps the step; `step_fraction` > 0 adds the
+bound step_fraction / |grad u| (off by default). Particles are independent (one-way coupling),
+so the loop runs in parallel and the result does not depend on the thread count.
 
 Boundary crossings (wall r = r_wall = wall_radius_ratio a, less D/2 for surface contact;
 headwall z = 0; exit z = L) are located inside the step where they occur: the step length to
 the crossing is found by regula falsi on the boundary function, re-integrating from the step's
 start, so an event's position carries the integrator's accuracy rather than the step's. A step
 whose result is not finite, or whose crossing cannot be put on the boundary (a step far too
-large, carrying the stages out of the chamber), is rejected and retried at a quarter; a particle
-rejected `MAX_REJECTIONS` times in a row, or starting with a non-finite state or a non-positive
-size or density, leaves as INVALID.
+large, carrying the stages out of the chamber or across the axis), is rejected and retried at a
+quarter; a particle rejected `MAX_REJECTIONS` times in a row, or starting with a non-finite
+state or a non-positive size or density, leaves as INVALID.
 
 The gas is read from `profile_table` (the exact profiles, interpolated to ~1e-12).
 
-All arrays SI: state (6, n) rows x, y, z (m), vx, vy, vz (m/s).
+All arrays SI: state (6, n) rows x, y, z (m), vx, vy, vz (m/s) in the chamber frame: the
+Cartesian state is converted to the tracer's form at the start of each `advance_kernel` call and
+back at its end (and at events).
 """
 
 from __future__ import annotations
@@ -48,10 +68,32 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..flows.axisymmetric import cartesian_sample, cartesian_velocity
+from ..flows.axisymmetric import (
+    G_XX,
+    G_XY,
+    G_XZ,
+    G_YX,
+    G_YY,
+    G_YZ,
+    G_ZX,
+    G_ZY,
+    G_ZZ,
+    LAP_X,
+    LAP_Y,
+    LAP_Z,
+    UX,
+    UY,
+    UZ,
+    cartesian_sample,
+    cartesian_velocity,
+    meridional_sample,
+)
 from ..flows.bidirectional_vortex import bv_profile
 from ..flows.solid_rocket_motor import srm_profile
 from ..physics.forces import (
+    GX,
+    GY,
+    GZ,
     drag_rate,
     drag_slope,
     other_acceleration,
@@ -67,16 +109,21 @@ if 'NUMBA_THREADING_LAYER' not in os.environ:
 
 ALIVE, WALL, HEADWALL, EXIT, INVALID = 0, 1, 2, 3, 4
 KIND_BV, KIND_SRM = 0, 1
+# The tracer's two forms: (r, psi, z, w_r, w_theta, w_z), or Cartesian in a turning frame.
+MERIDIONAL, CARTESIAN = 0, 1
 
 _INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np.float64)
 
 # Layout of the geometry/step array `g`.
-RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, WALL_RADIUS, TOLERANCE = \
-    range(8)
-N_GEOMETRY = 8
+(RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, WALL_RADIUS, TOLERANCE,
+ AXIS_RADIUS) = range(9)
+N_GEOMETRY = 9
+AXIS_RADIUS_RATIO = 1e-3  # r / a below which a particle is traced in the Cartesian form
+AXIS_HYSTERESIS = 2.0  # it returns to the meridional form beyond this times AXIS_RADIUS
 MAX_REJECTIONS = 60  # rejected steps in a row before the particle is INVALID
 # PI step-size controller (Gustafsson): exponents 0.7/k and 0.4/k for an error of order k = 4.
 SAFETY, ALPHA, BETA, MIN_FACTOR, MAX_FACTOR = 0.9, 0.175, 0.1, 0.2, 5.0
+TWO_PI = 2.0 * math.pi
 
 
 @njit(cache=True, inline='always')
@@ -90,18 +137,28 @@ def _profile(kind, prm, tab, s):
 
 
 @njit(cache=True, inline='always')
-def flow_sample(kind, prm, tab, g, x, y, z):
-    """Gas velocity (m/s), gradient (1/s, row-major) and Laplacian (1/(m s)) at a point (m)."""
-    a = g[RADIUS]
-    xs, ys, zs = x / a, y / a, z / a
-    smp = cartesian_sample(xs, ys, zs, _profile(kind, prm, tab, xs * xs + ys * ys))
+def _to_si(smp, g):
+    """A nondimensional sample (`flows.axisymmetric` slots) in SI: m/s, 1/s, 1/(m s)."""
     u = g[VELOCITY]
-    ga = u / a
-    la = ga / a
-    return (smp[0] * u, smp[1] * u, smp[2] * u,
-            smp[3] * ga, smp[4] * ga, smp[5] * ga, smp[6] * ga, smp[7] * ga, smp[8] * ga,
-            smp[9] * ga, smp[10] * ga, smp[11] * ga,
-            smp[12] * la, smp[13] * la, smp[14] * la)
+    ga = u / g[RADIUS]
+    la = ga / g[RADIUS]
+    return (smp[UX] * u, smp[UY] * u, smp[UZ] * u,
+            smp[G_XX] * ga, smp[G_XY] * ga, smp[G_XZ] * ga,
+            smp[G_YX] * ga, smp[G_YY] * ga, smp[G_YZ] * ga,
+            smp[G_ZX] * ga, smp[G_ZY] * ga, smp[G_ZZ] * ga,
+            smp[LAP_X] * la, smp[LAP_Y] * la, smp[LAP_Z] * la)
+
+
+@njit(cache=True, inline='always')
+def flow_sample(kind, prm, tab, g, form, p0, p1, p2):
+    """Gas velocity (m/s), gradient (1/s, row-major) and Laplacian (1/(m s)) at a position (m)
+    of the given form: (r, psi, z) in the local basis, or (x, y, z) in Cartesian components."""
+    a = g[RADIUS]
+    if form == MERIDIONAL:
+        rs, zs = p0 / a, p2 / a
+        return _to_si(meridional_sample(rs, zs, _profile(kind, prm, tab, rs * rs)), g)
+    xs, ys, zs = p0 / a, p1 / a, p2 / a
+    return _to_si(cartesian_sample(xs, ys, zs, _profile(kind, prm, tab, xs * xs + ys * ys)), g)
 
 
 @njit(cache=True)
@@ -137,31 +194,63 @@ def _phi(z):
 
 @njit(cache=True)
 def _acceleration(smp, coef, c, wx, wy, wz):
-    """dv/dt (m/s^2) of every force at the gas sample `smp` for the slip w = u - v (m/s)."""
+    """dv/dt (m/s^2) of every force at the Cartesian gas sample `smp` for the slip w = u - v
+    (m/s)."""
     lam = drag_rate(coef, c, wx, wy, wz)
-    ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
+    ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz, c[GX], c[GY], c[GZ])
     return lam * wx + ax, lam * wy + ay, lam * wz + az
 
 
 @njit(cache=True, inline='always')
-def _derivative(smp, coef, c, lam, rate, wx, wy, wz):
-    """N = (N_x, N_w) of the module docstring at the gas sample `smp` and slip w (m/s), whose
-    drag rate lambda(w) is `rate` (1/s): N_x = u (m/s) and N_w = (lam - lambda(w)) w
-    + G (u - w) - a(w) (m/s^2)."""
-    vx, vy, vz = smp[0] - wx, smp[1] - wy, smp[2] - wz
-    ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz)
-    dl = lam - rate
-    return (smp[0], smp[1], smp[2],
-            dl * wx + smp[3] * vx + smp[4] * vy + smp[5] * vz - ax,
-            dl * wy + smp[6] * vx + smp[7] * vy + smp[8] * vz - ay,
-            dl * wz + smp[9] * vx + smp[10] * vy + smp[11] * vz - az)
+def _frame_gravity(c, angle):
+    """The gravity vector (m/s^2) in a basis turned by `angle` (rad) about the axis."""
+    gx, gy = c[GX], c[GY]
+    if gx == 0.0 and gy == 0.0:
+        return 0.0, 0.0, c[GZ]
+    ca, sa = math.cos(angle), math.sin(angle)
+    return gx * ca + gy * sa, gy * ca - gx * sa, c[GZ]
 
 
 @njit(cache=True, inline='always')
-def _stage(kind, prm, tab, g, coef, c, lam, p):
-    """_derivative at the stage p = (x, w): the gas sampled at x."""
-    return _derivative(flow_sample(kind, prm, tab, g, p[0], p[1], p[2]), coef, c, lam,
-                       drag_rate(coef, c, p[3], p[4], p[5]), p[3], p[4], p[5])
+def _frame_angle(fr, p, tau):
+    """Angle (rad) of the basis of state p, tau (s) into the step of frame fr = (form, phi,
+    r_n, Omega): theta = phi + psi / r_n (meridional), phi + Omega tau (Cartesian)."""
+    if fr[0] == MERIDIONAL:
+        return fr[1] + p[1] / fr[2]
+    return fr[1] + fr[3] * tau
+
+
+@njit(cache=True, inline='always')
+def _derivative(smp, coef, c, lam, rate, p, fr, tau):
+    """N = (N_x, N_w) of the module docstring at the state p = (position, slip (m/s)) of frame
+    fr, tau (s) into the step, with the gas sample `smp` there and the drag rate lambda(w) =
+    `rate` (1/s): N_x (m/s) and N_w = (lam - lambda(w)) w + G (u - w) - a(w) + spin J w
+    (m/s^2), spin = theta' (meridional) or Omega (Cartesian)."""
+    wx, wy, wz = p[3], p[4], p[5]
+    ux, uy, uz = smp[UX], smp[UY], smp[UZ]
+    vx, vy, vz = ux - wx, uy - wy, uz - wz
+    if fr[0] == MERIDIONAL:
+        r = p[0] if p[0] > 0.0 else math.nan  # a stage across the axis: the step is retried
+        spin = vy / r
+        rho = fr[2] / r
+        nx, ny = ux, rho * uy + (1.0 - rho) * wy
+    else:
+        spin = fr[3]
+        nx, ny = ux + spin * p[1], uy - spin * p[0]
+    gx, gy, gz = _frame_gravity(c, _frame_angle(fr, p, tau))
+    ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz, gx, gy, gz)
+    dl = lam - rate
+    return (nx, ny, uz,
+            dl * wx + smp[G_XX] * vx + smp[G_XY] * vy + smp[G_XZ] * vz - ax + spin * wy,
+            dl * wy + smp[G_YX] * vx + smp[G_YY] * vy + smp[G_YZ] * vz - ay - spin * wx,
+            dl * wz + smp[G_ZX] * vx + smp[G_ZY] * vy + smp[G_ZZ] * vz - az)
+
+
+@njit(cache=True, inline='always')
+def _stage(kind, prm, tab, g, coef, c, lam, fr, tau, p):
+    """_derivative at the stage p, tau (s) into the step: the gas sampled at p's position."""
+    return _derivative(flow_sample(kind, prm, tab, g, fr[0], p[0], p[1], p[2]), coef, c, lam,
+                       drag_rate(coef, c, p[3], p[4], p[5]), p, fr, tau)
 
 
 @njit(cache=True, inline='always')
@@ -181,15 +270,16 @@ def _plus(p, k, f):
 
 
 @njit(cache=True)
-def etd_step(kind, prm, tab, g, coef, c, lam, h, f1, x, y, z, wx, wy, wz):
+def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     """One step of length h (s) of the stiff-order-4 exponential Runge–Kutta method of
-    Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19) from position x (m) and slip
-    w (m/s), where N is f1 (`_derivative` with the drag rate lam, 1/s, frozen for the step).
+    Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19) from the state s0 =
+    (position, slip) of frame fr, where N is f1 (`_derivative` with the drag rate lam, 1/s,
+    frozen for the step).
 
     Each coefficient a_ij(hL), b_j(hL) is a combination of phi_k(c hL), and for the block
     L = [[0, -1], [0, -lam]] phi_k(c hL) = [[1/k!, -c h phi_{k+1}(c z)], [0, phi_k(c z)]],
     z = -lam h: the weights below are (h a_x, h beta, h a_w) of N_x and N_w in the position and
-    slip of each stage. Returns the new (x, w) and, for the error estimate, the fourth stage's N
+    slip of each stage. Returns the new state and, for the error estimate, the fourth stage's N
     (the stage at t + h) and its weights in the result.
     """
     e2, q1, q2, q3, q4 = _phi(-0.5 * lam * h)  # phi_k(c z), c = 1/2
@@ -211,54 +301,61 @@ def etd_step(kind, prm, tab, g, coef, c, lam, h, f1, x, y, z, wx, wy, wz):
     kb1 = (h / 6.0, h * h * (3.0 * p3 - p2 - 4.0 * p4), h * (p1 - 3.0 * p2 + 4.0 * p3))
     kb4 = (h / 6.0, h * h * (p3 - 4.0 * p4), h * (4.0 * p3 - p2))
     kb5 = (h * 2.0 / 3.0, h * h * (8.0 * p4 - 4.0 * p3), h * (4.0 * p2 - 8.0 * p3))
-    s0 = (x, y, z, wx, wy, wz)
     half, full = _start(s0, cx2, e2), _start(s0, cx1, e1)
-    f2 = _stage(kind, prm, tab, g, coef, c, lam, _plus(half, k21, f1))
-    f3 = _stage(kind, prm, tab, g, coef, c, lam, _plus(_plus(half, k31, f1), k32, f2))
+    f2 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh, _plus(half, k21, f1))
+    f3 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh, _plus(_plus(half, k31, f1), k32, f2))
     s23 = (f2[0] + f3[0], f2[1] + f3[1], f2[2] + f3[2], f2[3] + f3[3], f2[4] + f3[4],
            f2[5] + f3[5])
-    f4 = _stage(kind, prm, tab, g, coef, c, lam, _plus(_plus(full, k41, f1), k42, s23))
-    f5 = _stage(kind, prm, tab, g, coef, c, lam,
+    f4 = _stage(kind, prm, tab, g, coef, c, lam, fr, h, _plus(_plus(full, k41, f1), k42, s23))
+    f5 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh,
                 _plus(_plus(_plus(half, k51, f1), k52, s23), k54, f4))
     return _plus(_plus(_plus(full, kb1, f1), kb4, f4), kb5, f5), f4, kb4
 
 
 @njit(cache=True)
-def _step_from(kind, prm, tab, g, coef, c, lam, h, f1, s):
-    """The (x, w) after etd_step of length h from s = (x, w)."""
-    return etd_step(kind, prm, tab, g, coef, c, lam, h, f1,
-                    s[0], s[1], s[2], s[3], s[4], s[5])[0]
+def _step_from(kind, prm, tab, g, coef, c, lam, fr, h, f1, s):
+    """The state after etd_step of length h from s."""
+    return etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s)[0]
+
+
+@njit(cache=True, inline='always')
+def _radius2(form, p):
+    """r^2 (m^2) of the position of state p."""
+    if form == MERIDIONAL:
+        return p[0] * p[0]
+    return p[0] * p[0] + p[1] * p[1]
 
 
 @njit(cache=True)
-def _boundary(which, x, y, z, r_wall, length):
+def _boundary(which, form, p, r_wall, length):
     """Signed distance-like boundary function, < 0 inside: wall (r^2 - r_w^2), headwall, exit."""
     if which == WALL:
-        return x * x + y * y - r_wall * r_wall
+        return _radius2(form, p) - r_wall * r_wall
     if which == HEADWALL:
-        return -z
-    return z - length
+        return -p[2]
+    return p[2] - length
 
 
 @njit(cache=True)
-def _crossed(x, y, z, r_wall, length):
-    """The first boundary (WALL, HEADWALL, EXIT) the point is beyond, or ALIVE."""
-    if x * x + y * y >= r_wall * r_wall:
+def _crossed(form, p, r_wall, length):
+    """The first boundary (WALL, HEADWALL, EXIT) the state's position is beyond, or ALIVE."""
+    if _radius2(form, p) >= r_wall * r_wall:
         return WALL
-    if z <= 0.0:
+    if p[2] <= 0.0:
         return HEADWALL
-    if z >= length:
+    if p[2] >= length:
         return EXIT
     return ALIVE
 
 
 @njit(cache=True)
-def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, length):
+def _locate(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0, which, r_wall, length):
     """Step length in (0, h] to the crossing of boundary `which` (regula falsi, Illinois)."""
+    form = fr[0]
     lo, hi = 0.0, h
-    f_lo = _boundary(which, s0[0], s0[1], s0[2], r_wall, length)
-    e = _step_from(kind, prm, tab, g, coef, c, lam, h, f1, s0)
-    f_hi = _boundary(which, e[0], e[1], e[2], r_wall, length)
+    f_lo = _boundary(which, form, s0, r_wall, length)
+    e = _step_from(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0)
+    f_hi = _boundary(which, form, e, r_wall, length)
     side = 0
     for _ in range(60):
         if f_hi == f_lo:
@@ -266,8 +363,8 @@ def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, length):
         mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
         if not (lo < mid < hi):
             mid = 0.5 * (lo + hi)
-        e = _step_from(kind, prm, tab, g, coef, c, lam, mid, f1, s0)
-        f_mid = _boundary(which, e[0], e[1], e[2], r_wall, length)
+        e = _step_from(kind, prm, tab, g, coef, c, lam, fr, mid, f1, s0)
+        f_mid = _boundary(which, form, e, r_wall, length)
         if f_mid >= 0.0:
             hi, f_hi = mid, f_mid
             if side == 1:
@@ -284,16 +381,23 @@ def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, length):
 
 
 @njit(cache=True)
+def _gradient_norm(smp):
+    """|grad u| (1/s), the Frobenius norm (the same in any orthonormal basis)."""
+    norm2 = 0.0
+    for k in range(G_XX, G_ZZ + 1):
+        norm2 += smp[k] * smp[k]
+    return math.sqrt(norm2)
+
+
+@njit(cache=True)
 def _step_bound(g, smp):
     """The largest step (s) allowed before error control: max_step, and step_fraction /
     |grad u| at the sample when step_fraction > 0."""
     h = g[MAX_STEP]
     if g[STEP_FRACTION] > 0.0:
-        norm2 = 0.0
-        for k in range(3, 12):
-            norm2 += smp[k] * smp[k]
-        if norm2 > 0.0:
-            h = min(h, g[STEP_FRACTION] / math.sqrt(norm2))
+        norm = _gradient_norm(smp)
+        if norm > 0.0:
+            h = min(h, g[STEP_FRACTION] / norm)
     return h
 
 
@@ -301,10 +405,7 @@ def _step_bound(g, smp):
 def _initial_step(g, smp):
     """A first step (s) for a new particle: tolerance^(1/4) / (2 |grad u|) at its position, or
     a / U if the flow is slower there (the controller corrects it within a step or two)."""
-    norm2 = 0.0
-    for k in range(3, 12):
-        norm2 += smp[k] * smp[k]
-    flow_rate = max(math.sqrt(norm2), g[VELOCITY] / g[RADIUS])
+    flow_rate = max(_gradient_norm(smp), g[VELOCITY] / g[RADIUS])
     if not flow_rate > 0.0:  # still gas
         return g[MAX_STEP]
     return 0.5 * math.sqrt(math.sqrt(g[TOLERANCE])) / flow_rate
@@ -313,8 +414,8 @@ def _initial_step(g, smp):
 @njit(cache=True)
 def _error_norm(g, lam, f4, f5, kb4):
     """The step's error estimate over the tolerance (docs/TRACER.md): b_4(hL) (N4 - N5), the
-    difference of the method and its embedded third-order twin; position by a, slip by
-    max(U, lam a) (a slip error fades within 1 / lam)."""
+    difference of the method and its embedded third-order twin; position (r, psi = r_n dtheta,
+    z or x, y, z) by a, slip by max(U, lam a) (a slip error fades within 1 / lam)."""
     dx = dw = 0.0
     for k in range(3):
         dnx, dnw = f4[k] - f5[k], f4[k + 3] - f5[k + 3]
@@ -337,6 +438,50 @@ def _controller_factor(err, err_prev):
 
 
 @njit(cache=True)
+def _wrap(angle):
+    """The angle (rad) in [-pi, pi)."""
+    return angle - TWO_PI * math.floor(angle / TWO_PI + 0.5)
+
+
+@njit(cache=True)
+def _meridional(kind, prm, tab, g, phi, x, y, z, vx, vy, vz):
+    """The meridional form of a Cartesian state (position (x, y, z) in a basis turned by phi,
+    velocity v in that basis): (theta, (r, 0, z, w_r, w_theta, w_z), the gas sample there)."""
+    r = math.hypot(x, y)
+    alpha = math.atan2(y, x)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    smp = flow_sample(kind, prm, tab, g, MERIDIONAL, r, 0.0, z)
+    s = (r, 0.0, z, smp[UX] - (ca * vx + sa * vy), smp[UY] - (ca * vy - sa * vx),
+         smp[UZ] - vz)
+    return _wrap(phi + alpha), s, smp
+
+
+@njit(cache=True)
+def _from_cartesian(kind, prm, tab, g, sv):
+    """The tracer's state of a particle at the chamber-frame state sv = (x, v), SI: (form,
+    frame angle phi (rad), state (position, slip), the gas sample there)."""
+    x, y, z, vx, vy, vz = sv
+    r = math.hypot(x, y)
+    if r > 0.0 and r >= g[AXIS_RADIUS]:
+        phi, s, smp = _meridional(kind, prm, tab, g, 0.0, x, y, z, vx, vy, vz)
+        return MERIDIONAL, phi, s, smp
+    smp = flow_sample(kind, prm, tab, g, CARTESIAN, x, y, z)
+    return CARTESIAN, 0.0, (x, y, z, smp[UX] - vx, smp[UY] - vy, smp[UZ] - vz), smp
+
+
+@njit(cache=True)
+def _to_cartesian(fr, p, smp, tau):
+    """The chamber-frame state (x, v), SI, of state p (gas sample `smp`) tau (s) into the step
+    of frame fr."""
+    alpha = _frame_angle(fr, p, tau)
+    px, py = (p[0], 0.0) if fr[0] == MERIDIONAL else (p[0], p[1])
+    vx, vy, vz = smp[UX] - p[3], smp[UY] - p[4], smp[UZ] - p[5]
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return (ca * px - sa * py, sa * px + ca * py, p[2], ca * vx - sa * vy, sa * vx + ca * vy,
+            vz)
+
+
+@njit(cache=True)
 def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, error,
                  steps, rejected, status, event_t, event_state):
     sv = (state[0, i], state[1, i], state[2, i], state[3, i], state[4, i], state[5, i])
@@ -349,59 +494,72 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
     coef = particle_coefficients(diameter, density, c)
     r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
     length = g[LENGTH]
-    smp0 = flow_sample(kind, prm, tab, g, sv[0], sv[1], sv[2])
-    s = (sv[0], sv[1], sv[2], smp0[0] - sv[3], smp0[1] - sv[4], smp0[2] - sv[5])  # (x, w)
+    r_axis = g[AXIS_RADIUS]
+    form, phi, s, smp0 = _from_cartesian(kind, prm, tab, g, sv)
     h = step[i] if step[i] > 0.0 else _initial_step(g, smp0)
     err_prev = error[i] if error[i] > 0.0 else 1.0
     rate0 = drag_rate(coef, c, s[3], s[4], s[5])
     t = 0.0
     while dt - t > 1e-14 * dt:
+        r2 = _radius2(form, s)
+        if form == MERIDIONAL and r2 < r_axis * r_axis:  # (r, 0, z) is Cartesian at phi
+            form = CARTESIAN
+        elif form == CARTESIAN and r2 > 0.0 and r2 >= (AXIS_HYSTERESIS * r_axis) ** 2:
+            vel = (smp0[UX] - s[3], smp0[UY] - s[4], smp0[UZ] - s[5])
+            phi, s, smp0 = _meridional(kind, prm, tab, g, phi, s[0], s[1], s[2], vel[0],
+                                       vel[1], vel[2])
+            form = MERIDIONAL
+        spin = 0.5 * (smp0[G_YX] - smp0[G_XY]) if form == CARTESIAN else 0.0
+        fr = (form, phi, s[0], spin)
         h = min(h, _step_bound(g, smp0))
         lam = drag_slope(coef, rate0)
-        f1 = _derivative(smp0, coef, c, lam, rate0, s[3], s[4], s[5])
+        f1 = _derivative(smp0, coef, c, lam, rate0, s, fr, 0.0)
         misses = 0
         smp1, rate1 = smp0, rate0
         while True:  # until a step is accepted: finite, within the tolerance, any crossing located
             h_try = min(h, dt - t)
-            e, f4, kb4 = etd_step(kind, prm, tab, g, coef, c, lam, h_try, f1,
-                                  s[0], s[1], s[2], s[3], s[4], s[5])
+            e, f4, kb4 = etd_step(kind, prm, tab, g, coef, c, lam, fr, h_try, f1, s)
             err = math.inf
             if _finite(e):
-                smp1 = flow_sample(kind, prm, tab, g, e[0], e[1], e[2])
+                smp1 = flow_sample(kind, prm, tab, g, form, e[0], e[1], e[2])
                 rate1 = drag_rate(coef, c, e[3], e[4], e[5])
-                err = _error_norm(g, lam, f4,
-                                  _derivative(smp1, coef, c, lam, rate1, e[3], e[4], e[5]), kb4)
+                err = _error_norm(g, lam, f4, _derivative(smp1, coef, c, lam, rate1, e, fr,
+                                                          h_try), kb4)
             which, best = ALIVE, h_try
             if err <= 1.0:
-                which = _crossed(e[0], e[1], e[2], r_wall, length)
+                which = _crossed(form, e, r_wall, length)
                 if which == ALIVE:
                     break
-                best, which, e, smp1 = _first_crossing(kind, prm, tab, g, coef, c, lam, h_try,
-                                                       f1, s, e, r_wall, length)
+                best, which, e, smp1 = _first_crossing(kind, prm, tab, g, coef, c, lam, fr,
+                                                       h_try, f1, s, e, r_wall, length)
                 if which != INVALID:
                     break
             misses += 1
             rejected[i] += 1
             if misses == MAX_REJECTIONS:
-                _finish(i, INVALID, t, sv, status, event_t, event_state)
+                _finish(i, INVALID, t, _to_cartesian(fr, s, smp0, 0.0), status, event_t,
+                        event_state)
                 step[i] = h
                 return
             # a result not finite, or a crossing off the boundary, comes from stages far
-            # outside the flow and says nothing of the error: a quarter of the step
+            # outside the flow (or across the axis) and says nothing of the error: a quarter
             h = h_try * (0.25 if err == math.inf or which == INVALID else
                          max(MIN_FACTOR, SAFETY * math.exp(-0.25 * math.log(err))))
         steps[i] += 1
-        sv = (e[0], e[1], e[2], smp1[0] - e[3], smp1[1] - e[4], smp1[2] - e[5])
         if which != ALIVE:
             step[i] = h
-            _finish(i, which, t + best, sv, status, event_t, event_state)
+            _finish(i, which, t + best, _to_cartesian(fr, e, smp1, best), status, event_t,
+                    event_state)
             return
         t += h_try
-        s, smp0, rate0 = e, smp1, rate1
+        phi = _wrap(_frame_angle(fr, e, h_try))
+        s = (e[0], 0.0, e[2], e[3], e[4], e[5]) if form == MERIDIONAL else e
+        smp0, rate0 = smp1, rate1
         if h_try == h:  # a step cut short by the call's end keeps the controller's proposal
             h = h_try * (_controller_factor(err, err_prev) if misses == 0 else
                          min(1.0, _controller_factor(err, err_prev)))
             err_prev = max(err, 1e-4)
+    sv = _to_cartesian((form, phi, s[0], 0.0), s, smp0, 0.0)
     for k in range(6):
         state[k, i] = sv[k]
     step[i] = h
@@ -409,22 +567,22 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
 
 
 @njit(cache=True)
-def _first_crossing(kind, prm, tab, g, coef, c, lam, h, f1, s, e, r_wall, length):
-    """The earliest boundary crossed by the step of length h from s to e (both (x, w)): (step
-    length to it (s), its code, the (x, w) on it and the gas sample there), or code INVALID if
-    it cannot be put on the boundary."""
+def _first_crossing(kind, prm, tab, g, coef, c, lam, fr, h, f1, s, e, r_wall, length):
+    """The earliest boundary crossed by the step of length h from s to e (states of frame fr):
+    (step length to it (s), its code, the state on it and the gas sample there), or code
+    INVALID if it cannot be put on the boundary."""
+    form = fr[0]
     best, which = h, ALIVE
     for b in (WALL, HEADWALL, EXIT):
-        if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
-            hb = _locate(kind, prm, tab, g, coef, c, lam, h, f1, s, b, r_wall, length)
+        if _boundary(b, form, e, r_wall, length) >= 0.0:
+            hb = _locate(kind, prm, tab, g, coef, c, lam, fr, h, f1, s, b, r_wall, length)
             if hb <= best:
                 best, which = hb, b
-    on = _step_from(kind, prm, tab, g, coef, c, lam, best, f1, s)
+    on = _step_from(kind, prm, tab, g, coef, c, lam, fr, best, f1, s)
     scale = r_wall * r_wall if which == WALL else length
-    if not (_finite(on) and abs(_boundary(which, on[0], on[1], on[2], r_wall, length))
-            <= 1e-9 * scale):
+    if not (_finite(on) and abs(_boundary(which, form, on, r_wall, length)) <= 1e-9 * scale):
         which = INVALID
-    return best, which, on, flow_sample(kind, prm, tab, g, on[0], on[1], on[2])
+    return best, which, on, flow_sample(kind, prm, tab, g, form, on[0], on[1], on[2])
 
 
 @njit(cache=True)
@@ -448,9 +606,9 @@ def _finish(i, which, t, e, status, event_t, event_state):
 def advance_kernel(kind, prm, tab, g, c, state, diameter, density, step, error, steps,
                    rejected, n, dt, status, event_t, event_state):
     """Advance particles [0, n) by dt seconds; finished ones get a status and event data
-    (time offset from the call's start, s; state at the event). Per particle, `step` (s; 0 =
-    not started) and `error` carry the controller's state across calls; `steps` and `rejected`
-    count its accepted and rejected steps."""
+    (time offset from the call's start, s; chamber-frame state at the event). Per particle,
+    `step` (s; 0 = not started) and `error` carry the controller's state across calls; `steps`
+    and `rejected` count its accepted and rejected steps."""
     for i in prange(n):
         status[i] = ALIVE
         _advance_one(kind, prm, tab, g, c, state, i, diameter[i], density[i], dt, step, error,
@@ -470,6 +628,6 @@ def acceleration_kernel(kind, prm, tab, g, c, state, diameter, density, out):
     """dv/dt (m/s^2) of every force at particle states (6, n), into out (3, n)."""
     for i in prange(state.shape[1]):
         coef = particle_coefficients(diameter[i], density[i], c)
-        smp = flow_sample(kind, prm, tab, g, state[0, i], state[1, i], state[2, i])
+        smp = flow_sample(kind, prm, tab, g, CARTESIAN, state[0, i], state[1, i], state[2, i])
         out[0, i], out[1, i], out[2, i] = _acceleration(
-            smp, coef, c, smp[0] - state[3, i], smp[1] - state[4, i], smp[2] - state[5, i])
+            smp, coef, c, smp[UX] - state[3, i], smp[UY] - state[4, i], smp[UZ] - state[5, i])

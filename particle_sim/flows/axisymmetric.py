@@ -1,15 +1,28 @@
-"""Cartesian velocity, gradient and Laplacian of an axisymmetric flow given by profiles in s = r^2.
+"""Velocity, gradient and vector Laplacian of an axisymmetric flow given by profiles in s = r^2,
+in Cartesian components or in the local cylindrical basis.
 
 A flow is u_r = r P(s), u_theta = r Q(s), u_z = z Z(s) (nondimensional, lengths by the chamber
 radius a), so that u_x = P x - Q y, u_y = P y + Q x, u_z = Z z with no 1/r anywhere. A profile
 function returns the 9-tuple (P, P', P'', Q, Q', Q'', Z, Z', Z'') (derivatives in s) and the
-functions here turn it into exact Cartesian quantities, using d/dx = 2x d/ds, d/dy = 2y d/ds.
+functions here turn it into exact quantities, using d/dx = 2x d/ds, d/dy = 2y d/ds.
+
+A sample is 15 floats, named by the slots below: the velocity, the gradient G[i][j] = du_i/dx_j
+(row-major) and the vector Laplacian. `meridional_sample` gives the same tensors in the local
+basis (e_r, e_theta, e_z) at (r, z): by axisymmetry they are the Cartesian ones at theta = 0,
+where e_r = e_x and e_theta = e_y, so they carry the frame terms of the cylindrical forms
+(G_r_theta = -u_theta / r, G_theta_theta = u_r / r, (lap u)_r = lap u_r - u_r / r^2, ...).
 """
 
 from collections.abc import Callable
 
 import numpy as np
 from numba import njit
+
+# Slots of a sample: velocity, gradient G[i][j] = du_i/dx_j (row-major), vector Laplacian.
+UX, UY, UZ = 0, 1, 2
+G_XX, G_XY, G_XZ, G_YX, G_YY, G_YZ, G_ZX, G_ZY, G_ZZ = range(3, 12)
+LAP_X, LAP_Y, LAP_Z = 12, 13, 14
+N_SAMPLE = 15
 
 
 @njit(cache=True, fastmath=False)
@@ -22,10 +35,9 @@ def cartesian_velocity(x, y, z, prof):
 
 @njit(cache=True, fastmath=False)
 def cartesian_sample(x, y, z, prof):
-    """Velocity, gradient G[i][j] = du_i/dx_j (row-major) and vector Laplacian at (x, y, z).
-
-    Returns 15 floats: ux, uy, uz, G00, G01, G02, G10, ..., G22, Lx, Ly, Lz. The Laplacian of
-    f(s) x is x (8 f' + 4 s f'') and that of z Z(s) is z (4 Z' + 4 s Z'').
+    """Velocity, gradient G[i][j] = du_i/dx_j and vector Laplacian at (x, y, z): the 15 slots
+    of the module docstring. The Laplacian of f(s) x is x (8 f' + 4 s f'') and that of z Z(s)
+    is z (4 Z' + 4 s Z'').
     """
     p, dp, d2p, q, dq, d2q, zz, dz, d2z = prof
     s = x * x + y * y
@@ -53,6 +65,34 @@ def cartesian_sample(x, y, z, prof):
     )
 
 
+@njit(cache=True, fastmath=False)
+def meridional_sample(r, z, prof):
+    """The sample of `cartesian_sample` in the local basis (e_r, e_theta, e_z) at radius r and
+    height z: u_r, u_theta, u_z; G_rr = du_r/dr, G_r_theta = -u_theta / r, G_rz = du_r/dz,
+    G_theta_r = du_theta/dr, G_theta_theta = u_r / r, ..., G_zz; the vector Laplacian
+    (lap u_r - u_r / r^2, lap u_theta - u_theta / r^2, lap u_z). Regular at r = 0 (it is the
+    Cartesian sample at (r, 0, z), written for y = 0)."""
+    p, dp, d2p, q, dq, d2q, zz, dz, d2z = prof
+    s = r * r
+    return (
+        p * r,
+        q * r,
+        zz * z,
+        p + 2.0 * s * dp,
+        -q,
+        0.0,
+        q + 2.0 * s * dq,
+        p,
+        0.0,
+        2.0 * r * z * dz,
+        0.0,
+        zz,
+        r * (8.0 * dp + 4.0 * s * d2p),
+        r * (8.0 * dq + 4.0 * s * d2q),
+        z * (4.0 * dz + 4.0 * s * d2z),
+    )
+
+
 @njit(cache=False, fastmath=False)
 def sample_points(profile, prm, points):
     """(u (N,3), G (N,3,3), L (N,3)) at points (N,3) for a profile function and its parameters.
@@ -69,10 +109,10 @@ def sample_points(profile, prm, points):
         z = points[k, 2]
         out = cartesian_sample(x, y, z, profile(x * x + y * y, prm))
         for i in range(3):
-            u[k, i] = out[i]
-            lap[k, i] = out[12 + i]
+            u[k, i] = out[UX + i]
+            lap[k, i] = out[LAP_X + i]
             for j in range(3):
-                grad[k, i, j] = out[3 + 3 * i + j]
+                grad[k, i, j] = out[G_XX + 3 * i + j]
     return u, grad, lap
 
 

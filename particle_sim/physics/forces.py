@@ -27,6 +27,23 @@ import math
 import numpy as np
 from numba import njit
 
+from ..flows.axisymmetric import (
+    G_XX,
+    G_XY,
+    G_XZ,
+    G_YX,
+    G_YY,
+    G_YZ,
+    G_ZX,
+    G_ZY,
+    G_ZZ,
+    LAP_X,
+    LAP_Y,
+    LAP_Z,
+    UX,
+    UY,
+    UZ,
+)
 from .parameters import VIRTUAL_MASS_COEFFICIENT, Scenario
 
 # Layout of the constants array handed to the numba kernels.
@@ -53,10 +70,15 @@ def force_constants(sc: Scenario) -> np.ndarray:
     return c
 
 
+# Slots of the per-particle coefficients (`particle_coefficients`).
+INV_TAU, RE_PER_SPEED, FAXEN_FACTOR, FLUID_FACTOR, GRAVITY_FACTOR, SAFFMAN_FACTOR = range(6)
+
+
 @njit(cache=True)
 def particle_coefficients(diameter, density, c):
-    """Per-particle factors (SI): (1/tau_eff, Re_r per m/s, Faxen, fluid-acceleration, gravity,
-    Saffman) such that each term's acceleration is its factor times its vector."""
+    """Per-particle factors (SI), in the slots above: 1/tau_eff (1/s), Re_r per m/s of slip,
+    and the Faxen, fluid-acceleration, gravity and Saffman factors such that each term's
+    acceleration is its factor times its vector."""
     mu = c[MU]
     rho_f = c[RHO_F]
     rho_eff = density + c[C_M] * rho_f
@@ -81,7 +103,7 @@ def drag_factor(re, schiller):
 def drag_rate(coef, c, wx, wy, wz):
     """f / tau_eff (1/s) for the slip velocity (wx, wy, wz) = u - v, m/s."""
     speed = math.sqrt(wx * wx + wy * wy + wz * wz)
-    return coef[0] * drag_factor(coef[1] * speed, c[SCHILLER])
+    return coef[INV_TAU] * drag_factor(coef[RE_PER_SPEED] * speed, c[SCHILLER])
 
 
 @njit(cache=True)
@@ -89,31 +111,35 @@ def drag_slope(coef, rate):
     """d(f |w|)/d|w| / tau_eff (1/s) from the drag rate f / tau_eff (1/s) at the same slip: the
     drag deceleration's rate of change with the slip speed, f / tau_eff (Stokes) or
     (1 + 1.687 * 0.15 Re^0.687) / tau_eff (Schiller-Naumann)."""
-    return rate + 0.687 * (rate - coef[0])
+    return rate + 0.687 * (rate - coef[INV_TAU])
 
 
 @njit(cache=True)
-def other_acceleration(coef, c, sample, wx, wy, wz):
-    """Acceleration (m/s^2) of every force except drag; `sample` = (u, G row-major, lap u) SI,
-    (wx, wy, wz) = u - v."""
-    ux, uy, uz = sample[0], sample[1], sample[2]
-    g00, g01, g02 = sample[3], sample[4], sample[5]
-    g10, g11, g12 = sample[6], sample[7], sample[8]
-    g20, g21, g22 = sample[9], sample[10], sample[11]
-    ax = coef[2] * sample[12] + coef[4] * c[GX]
-    ay = coef[2] * sample[13] + coef[4] * c[GY]
-    az = coef[2] * sample[14] + coef[4] * c[GZ]
-    if coef[3] != 0.0:
-        ax += coef[3] * (g00 * ux + g01 * uy + g02 * uz)
-        ay += coef[3] * (g10 * ux + g11 * uy + g12 * uz)
-        az += coef[3] * (g20 * ux + g21 * uy + g22 * uz)
-    if coef[5] != 0.0:
-        ox = g21 - g12
-        oy = g02 - g20
-        oz = g10 - g01
+def other_acceleration(coef, c, sample, wx, wy, wz, gx, gy, gz):
+    """Acceleration (m/s^2) of every force except drag, in the basis of `sample` (u, G
+    row-major, lap u, SI; the slots of `flows.axisymmetric`): (wx, wy, wz) = u - v and the
+    gravity vector (gx, gy, gz) (m/s^2) in that basis. Every term is a vector built from
+    these, so it holds in any orthonormal basis (Cartesian, or the local cylindrical one)."""
+    ux, uy, uz = sample[UX], sample[UY], sample[UZ]
+    g_xx, g_xy, g_xz = sample[G_XX], sample[G_XY], sample[G_XZ]
+    g_yx, g_yy, g_yz = sample[G_YX], sample[G_YY], sample[G_YZ]
+    g_zx, g_zy, g_zz = sample[G_ZX], sample[G_ZY], sample[G_ZZ]
+    faxen, gravity = coef[FAXEN_FACTOR], coef[GRAVITY_FACTOR]
+    ax = faxen * sample[LAP_X] + gravity * gx
+    ay = faxen * sample[LAP_Y] + gravity * gy
+    az = faxen * sample[LAP_Z] + gravity * gz
+    fluid = coef[FLUID_FACTOR]
+    if fluid != 0.0:  # Du/Dt = G u (steady flow)
+        ax += fluid * (g_xx * ux + g_xy * uy + g_xz * uz)
+        ay += fluid * (g_yx * ux + g_yy * uy + g_yz * uz)
+        az += fluid * (g_zx * ux + g_zy * uy + g_zz * uz)
+    if coef[SAFFMAN_FACTOR] != 0.0:
+        ox = g_zy - g_yz
+        oy = g_xz - g_zx
+        oz = g_yx - g_xy
         norm = math.sqrt(math.sqrt(ox * ox + oy * oy + oz * oz))
         if norm > 0.0:
-            k = coef[5] / norm
+            k = coef[SAFFMAN_FACTOR] / norm
             ax += k * (wy * oz - wz * oy)
             ay += k * (wz * ox - wx * oz)
             az += k * (wx * oy - wy * ox)

@@ -76,9 +76,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _p('wall_radius_ratio', 1.0, 'r_wall / a: the radius counted as reaching the wall (the BV '
        'no-slip layer stops heavy particles just short of r = a; the studies use 0.99)', '',
        0.5, 1.0),
-    _p('tolerance', 1.0e-8, 'per-step error bound of the tracer, nondimensional: positions by '
+    _p('tolerance', 1.0e-9, 'per-step error bound of the tracer, nondimensional: positions by '
        'a, velocities by the chamber velocity scale (U or U_w)', '', 1e-13, 1e-1, runtime=True),
-    _p('max_step', 1.0e-4, 'cap on a particle\'s integration step', 's', 1e-9, 1.0,
+    _p('max_step', 1.0e-2, 'cap on a particle\'s integration step', 's', 1e-9, 1.0,
        runtime=True),
     _p('step_fraction', 0.0, 'optional extra step bound as a fraction of the local flow time '
        '1/|grad u| (0 = none: the error control sets the step)', '', 0.0, 1.0, runtime=True),
