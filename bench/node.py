@@ -73,7 +73,7 @@ class Bench:
         return False
 
     def set_paused(self, paused: bool) -> None:
-        assert self.pause.wait_for_service(timeout_sec=30.0), 'no node'
+        assert self.pause.wait_for_service(timeout_sec=300.0), 'no node'  # a first start compiles
         future = self.pause.call_async(SetBool.Request(data=paused))
         assert self.spin_until(future.done, 10.0)
 

@@ -73,7 +73,7 @@ def main() -> None:
     try:
         b = Bench()
         clear = b.node.create_client(Trigger, '/particle_sim/clear')
-        assert clear.wait_for_service(timeout_sec=30.0)
+        assert clear.wait_for_service(timeout_sec=300.0)
         good, bad, n = 0, 0, args.start
         while not bad:
             trials.append(trial(b, clear, n, size, args.window))
