@@ -18,6 +18,7 @@ import json
 import math
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -36,6 +37,10 @@ NODE = 'particle_sim'
 TERMINAL = ('wall_impact', 'headwall', 'exit', 'invalid')
 WAVE_REQUEST = 'size_spread.yaml'  # re-injected, relabelled, every wave period
 THESIS_FIG_5_4 = {1e-6: 'exit', 50e-6: 'wall_impact'}  # the outcome the thesis's figure shows
+# Last resort only: the demo waits for the node while its process lives (a first start
+# compiles the tracer: 27 s on the quiet 2-core machine, ~75 s loaded; 3x slower still fits).
+START_TIMEOUT = 600.0
+WAIT_REPORT_S = 10.0  # a "still waiting" line this often
 
 
 def add_parser(subparsers) -> None:
@@ -53,7 +58,11 @@ def add_parser(subparsers) -> None:
                    help='inject another size spread every S simulated seconds, up to one '
                    'period before the end (default 0.05 s; 0 = once)')
     p.add_argument('--timeout', type=float, default=120.0, metavar='S',
-                   help='stop after this much wall time (default 120 s)')
+                   help='stop after this much wall time once the node is up (default 120 s)')
+    p.add_argument('--start-timeout', type=float, default=START_TIMEOUT, metavar='S',
+                   help='give up if the node is not up after this much wall time (default '
+                   f'{START_TIMEOUT:.0f} s; a first start compiles the tracer, ~30-75 s on 2 '
+                   'cores, unless `make setup` did)')
     p.add_argument('--out', type=Path, default=Path('runs'),
                    help='directory for runs/<timestamp>/ (default runs)')
     p.add_argument('--no-record', action='store_true', help='do not write MCAP/Rerun files')
@@ -164,18 +173,20 @@ def run(args: argparse.Namespace) -> int:
         ros_args += ['-p', f'record.mcap:={run_dir / "run.mcap"}',
                      '-p', f'record.rrd:={run_dir / "run.rrd"}']
     print(f'starting the node on {params_file} (ROS_DOMAIN_ID={domain}, localhost only, '
-          f'real-time factor {rtf})')
+          f'real-time factor {rtf})', flush=True)
     proc = subprocess.Popen(node_command() + ros_args)
     rclpy.init()
+    up = False
     try:
         node = rclpy.create_node('particle_sim_demo', start_parameter_services=False)
         watcher = _Watcher(node)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         publisher = node.create_publisher(String, f'/{NODE}/inject', qos)
-        requests = sorted(config_path('demo_requests').glob('*.yaml'))
-        if not publish_requests(node, publisher, [p.read_text() for p in requests], wait=30.0):
-            print('the node did not come up within 30 s', file=sys.stderr)
+        up = _wait_for_node(node, publisher, proc, args.start_timeout)
+        if not up:
             return 1
+        requests = sorted(config_path('demo_requests').glob('*.yaml'))
+        publish_requests(node, publisher, [p.read_text() for p in requests], wait=5.0)
         print('injected ' + ', '.join(p.name for p in requests))
         sent = len(requests)
         waves, done_waves = _waves(args.wave_period, args.max_sim_time), 0
@@ -193,11 +204,45 @@ def run(args: argparse.Namespace) -> int:
                 break
         _drain(node, watcher)
         node.destroy_node()
+    except KeyboardInterrupt:
+        print('interrupted' + (f': the recording so far is in {run_dir}' if up and run_dir
+                               else ''), file=sys.stderr)
+        return 130
     finally:
         rclpy.try_shutdown()
         _stop(proc)
+        if not up and run_dir is not None:
+            shutil.rmtree(run_dir, ignore_errors=True)  # nothing ran: no empty recording
     _summary(watcher, params_file, run_dir)
     return 0 if proc.returncode == 0 else 1
+
+
+def _wait_for_node(node, publisher, proc: subprocess.Popen, limit: float) -> bool:
+    """Spin until the node listens on `~/inject`, saying every WAIT_REPORT_S that it is still
+    waiting; False, with what to do, if the node process ended or `limit` s passed."""
+    import rclpy
+
+    start = time.monotonic()
+    next_report = start + WAIT_REPORT_S
+    while publisher.get_subscription_count() == 0:
+        now = time.monotonic()
+        if proc.poll() is not None:
+            print(f'the node exited (status {proc.returncode}) before it came up: see its log '
+                  'above', file=sys.stderr)
+            return False
+        if now - start > limit:
+            print(f'the node did not come up within {limit:.0f} s: see its log above; run '
+                  '`make setup` (it compiles the tracer ahead), or start the node by hand '
+                  '(`.venv/bin/particle_sim_node`) to see what it does, or give it longer '
+                  '(`particle-sim demo --start-timeout S`)', file=sys.stderr)
+            return False
+        if now >= next_report:
+            next_report = now + WAIT_REPORT_S
+            print(f'waiting for the node: {now - start:.0f} s (its first start compiles the '
+                  'tracer)', flush=True)
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print(f'the node is up after {time.monotonic() - start:.1f} s', flush=True)
+    return True
 
 
 def _drain(node, watcher: _Watcher, quiet: float = 0.3, limit: float = 5.0) -> None:

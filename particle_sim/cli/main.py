@@ -20,10 +20,11 @@ from . import (
     study_cmd,
     sweep_cmd,
     threshold_cmd,
+    warm_up_cmd,
 )
 
 SUBCOMMANDS = (node_cmd, run_cmd, inject_cmd, study_cmd, demo_cmd, replay_cmd, sweep_cmd,
-               threshold_cmd)
+               threshold_cmd, warm_up_cmd)
 
 
 def build_parser() -> argparse.ArgumentParser:

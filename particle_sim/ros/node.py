@@ -655,6 +655,28 @@ class ParticleSimNode(Node):
         self.get_logger().info(f'parameters changed: {changes}')
 
 
+class _StartUp:
+    """SIGINT's and SIGTERM's Python handler. While the node starts (the tracer may be compiling
+    for a minute, holding the main thread in numba) it raises KeyboardInterrupt, so Ctrl-C ends
+    the start at once: nothing is recorded yet. Once the node spins it does nothing, and the
+    shutdown arrives through rclpy only (see `main`)."""
+
+    def __init__(self) -> None:
+        self.starting = True
+        self.interrupted = False
+
+    def __call__(self, signum, frame) -> None:
+        if self.starting:
+            self.interrupted = True
+            raise KeyboardInterrupt
+
+
+def _announce_compile(estimate_s: float) -> None:
+    rclpy.logging.get_logger('particle_sim').info(
+        f'compiling the tracer, first start only, ~{estimate_s:.0f} s (`make setup` or '
+        '`particle-sim warm-up` compiles it ahead)')
+
+
 def main(args: list[str] | None = None) -> None:
     """`ros2 run particle_sim particle_sim_node`: spin until Ctrl-C or SIGTERM, then close.
 
@@ -663,14 +685,22 @@ def main(args: list[str] | None = None) -> None:
     (its publish fails on the shut-down context); the recorders are closed either way.
     rclpy's handler also calls the Python handler it replaced: Python's default for SIGINT
     raises KeyboardInterrupt at whatever line runs, e.g. between publishing an event and
-    recording it (the bag would lack a message a subscriber saw), so SIGINT's Python handler
-    is made a no-op and the shutdown arrives only through rclpy, at a call into it.
+    recording it (the bag would lack a message a subscriber saw), so once the node spins that
+    handler does nothing and the shutdown arrives only through rclpy, at a call into it. During
+    the start it interrupts (`_StartUp`): a compiling tracer makes no call into rclpy for a
+    minute. A compilation (numba's cache lacks the kernels) is announced before it starts.
     """
-    signal.signal(signal.SIGINT, lambda signum, frame: None)
-    rclpy.init(args=args)
+    from ..kernel_cache import compile_notice
+
+    startup = _StartUp()
+    signal.signal(signal.SIGINT, startup)
+    signal.signal(signal.SIGTERM, startup)
     node = None
     try:
-        node = ParticleSimNode()
+        rclpy.init(args=args)
+        with compile_notice(_announce_compile):
+            node = ParticleSimNode()
+        startup.starting = False
         rclpy.spin(node)
     except ExternalShutdownException:
         pass
@@ -680,14 +710,16 @@ def main(args: list[str] | None = None) -> None:
     except RecordingError as exc:
         rclpy.logging.get_logger('particle_sim').fatal(f'cannot record: {exc}')
         raise SystemExit(2) from None
-    except Exception:
-        # A signal shuts the context down under a running callback, whose next publish then
-        # raises (RCLError: context is invalid): that is the ordinary end, not a failure.
-        if node is None or rclpy.ok():
+    except BaseException:
+        # A signal during the start interrupts it wherever it is (numba may wrap the
+        # KeyboardInterrupt); one while spinning shuts the context down under a running
+        # callback, whose next publish then raises (RCLError: context is invalid): both are the
+        # ordinary end, not a failure.
+        if not startup.interrupted and (node is None or rclpy.ok()):
             raise
     finally:
+        startup.starting = False
         if node is not None:
             node.close_recorders()
             node.destroy_node()
         rclpy.try_shutdown()
-
