@@ -118,8 +118,11 @@ def node_command(args, bag: Path) -> list[str]:
         'record.cloud_rate': float(args.cloud_rate),
         'markers.max_particles': int(args.markers), 'markers.rate': float(args.markers_rate),
     }
-    cmd = [str(Path(sys.executable).with_name('particle_sim_node')), '--ros-args',
-           '--params-file', str(REPO / 'msg_configs' / 'bv_reference.yaml')]
+    node = [str(Path(sys.executable).with_name('particle_sim_node'))]
+    if args.heap:
+        node = [sys.executable, str(REPO / 'bench' / 'traced_node.py'), str(args.out / 'heap'),
+                str(args.log_every)]
+    cmd = node + ['--ros-args', '--params-file', str(REPO / 'msg_configs' / 'bv_reference.yaml')]
     for name, value in overrides.items():
         cmd += ['-p', f'{name}:={value!r}' if isinstance(value, float) else f'{name}:={value}']
     return cmd
@@ -173,7 +176,7 @@ def log_row(client: SoakClient, writer, file, start: float, pid: int, bag: Path,
 def drive(args, client: SoakClient, proc: subprocess.Popen, bag: Path, out: Path) -> dict:
     """The churn loop; returns what was sent and the last diagnostics."""
     assert client.spin_until(lambda: client.inject.get_subscription_count() > 0
-                             and client.diagnostics, 60.0), 'the node did not come up'
+                             and client.diagnostics, 600.0), 'the node did not come up'
     sent_valid: list[str] = []
     sent_bad = 0
     start = time.monotonic()
@@ -324,6 +327,9 @@ def main() -> None:
     parser.add_argument('--cloud-rate', type=float, default=5.0)
     parser.add_argument('--markers', type=int, default=2000, help='markers.max_particles')
     parser.add_argument('--markers-rate', type=float, default=5.0)
+    parser.add_argument('--heap', action='store_true',
+                        help='run the node under tracemalloc (bench/traced_node.py): '
+                        'OUT/heap/heap.csv and heap_growth.txt every --log-every s')
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     bag = args.out / 'bag'

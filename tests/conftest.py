@@ -1,4 +1,5 @@
-"""Shared fixtures: the ROS environment of graph tests, and a colcon build of the package.
+"""Shared fixtures: the tracer compiled first, the ROS environment of graph tests, and a colcon
+build of the package.
 
 Every process joining a ROS graph runs with localhost-only discovery and a domain id chosen per
 test module from the pid, so parallel runs and other machines stay apart: in 1..100, or in the
@@ -18,6 +19,17 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope='session', autouse=True)
+def compiled_tracer() -> None:
+    """The tracer's kernels in numba's cache before any test runs (`make test` has done it in
+    `make setup`; a bare `pytest` does it here, ~30-75 s once): a node a test starts, from the
+    tree or a colcon install, then loads them in a second instead of compiling for a minute
+    inside a test's wait."""
+    from particle_sim.engine.warm_up import warm_up
+
+    warm_up()
 
 
 def _domain_range() -> tuple[int, int]:

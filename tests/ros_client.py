@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -20,7 +21,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import String
@@ -37,19 +38,44 @@ def installed_params(install: Path, name: str = 'bv_reference.yaml') -> Path:
     return install / 'particle_sim' / 'share' / 'particle_sim' / 'msg_configs' / name
 
 
+class NodeProcess(subprocess.Popen):
+    """A process whose output (stdout and stderr, text) a thread reads as it comes, into
+    `lines`. A node whose pipe nobody reads blocks in its next log line once the pipe's 64 KiB
+    are full: the flood test's node did, for good, on a loaded machine (its warnings outlast a
+    slower flood). `communicate` waits for the end and returns all of the output."""
+
+    def __init__(self, cmd: list[str], **popen) -> None:
+        super().__init__(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         **popen)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.stdout:
+            self.lines.append(line)
+
+    def output(self) -> str:
+        return ''.join(self.lines)
+
+    def communicate(self, input=None, timeout: float | None = None) -> tuple[str, None]:
+        self.wait(timeout)
+        self._reader.join(timeout)
+        return self.output(), None
+
+
 def start_node(install: Path, env: dict[str, str], *overrides: str,
-               params: str = 'bv_reference.yaml', **popen) -> subprocess.Popen:
+               params: str = 'bv_reference.yaml', **popen) -> NodeProcess:
     """The installed `particle_sim_node` with an installed params file and `-p` overrides
-    (`name:=value`), output (stdout and stderr) on a text pipe."""
+    (`name:=value`), its output collected (`NodeProcess`)."""
     cmd = [str(node_executable(install)), '--ros-args', '--params-file',
            str(installed_params(install, params))]
     for override in overrides:
         cmd += ['-p', override]
-    return subprocess.Popen(cmd, env=install_env(install, env), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, **popen)
+    return NodeProcess(cmd, env=install_env(install, env), **popen)
 
 
-def stop_node(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 20.0) -> str:
+def stop_node(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 60.0) -> str:
     """Send `sig` and wait; returns the node's output."""
     proc.send_signal(sig)
     out, _ = proc.communicate(timeout=timeout)
@@ -142,9 +168,10 @@ class Client:
         req = SetParameters.Request(parameters=[ParameterMsg(name=msg.name, value=msg.value)])
         return self.call(self.set_parameters, req).results[0]
 
-    def wait_for_node(self, timeout: float = 90.0) -> bool:
-        """Until the node publishes clouds and listens on `~/inject` (a node started right after
-        a fresh build first compiles the tracer: over 30 s on a loaded 2-core machine)."""
+    def wait_for_node(self, timeout: float = 180.0) -> bool:
+        """Until the node publishes clouds and listens on `~/inject` (~3 s on the quiet 2-core
+        machine with the tracer compiled, as conftest makes sure; the limit is for a machine
+        many times slower)."""
         return self.spin_until(
             lambda: self.cloud is not None and self.inject.get_subscription_count() > 0, timeout)
 
@@ -248,15 +275,18 @@ FLOOD_TOPICS = {'inject': (String, '/particle_sim/inject'),
 
 def flood_main(corpus_file: str, rate: float, seconds: float) -> None:
     """Publish the corpus (a JSON list of [topic key, item]) round-robin at `rate` messages per
-    second for `seconds`, then print a JSON summary: sent per corpus index, total, achieved
-    rate. Run in its own process (`python -c`), so the test's process keeps up with the
-    events."""
+    second for `seconds`, then print a JSON summary: sent per corpus index and per topic key,
+    total, achieved rate, and whether each writer's samples were all acknowledged. Run in its
+    own process (`python -c`), so the test's process keeps up with the events."""
     corpus = json.loads(Path(corpus_file).read_text())
     rclpy.init()
     node = rclpy.create_node('particle_sim_flood')
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    # KEEP_ALL: a sample stays in the writer until the node's reader acknowledged it, so a node
+    # that is behind slows the flood (DDS flow control) instead of losing its oldest requests.
+    qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                     reliability=ReliabilityPolicy.RELIABLE)
     pubs = {key: node.create_publisher(t, name, qos) for key, (t, name) in FLOOD_TOPICS.items()}
-    deadline = time.monotonic() + 20.0
+    deadline = time.monotonic() + 60.0
     while (min(p.get_subscription_count() for p in pubs.values()) == 0
            and time.monotonic() < deadline):
         time.sleep(0.05)
@@ -274,9 +304,11 @@ def flood_main(corpus_file: str, rate: float, seconds: float) -> None:
         sent[j] += 1
         i += 1
     elapsed = time.monotonic() - start
-    for pub in pubs.values():  # reliable delivery finishes before the publishers go
-        pub.wait_for_all_acked(Duration(seconds=15))
-    print(json.dumps({'sent': sent, 'total': i, 'seconds': elapsed, 'rate': i / elapsed}),
-          flush=True)
+    # reliable delivery finishes before the publishers go
+    acked = {key: pub.wait_for_all_acked(Duration(seconds=60)) for key, pub in pubs.items()}
+    per_topic = {key: sum(n for (t, _), n in zip(messages, sent, strict=True) if t == key)
+                 for key in pubs}
+    print(json.dumps({'sent': sent, 'total': i, 'seconds': elapsed, 'rate': i / elapsed,
+                      'acked': acked, 'per_topic': per_topic}), flush=True)
     node.destroy_node()
     rclpy.shutdown()

@@ -27,10 +27,16 @@ LATCHED_QOS = qos_profile_yaml(durability="transient_local", depth=1)
 MARKER_TYPE, STRING_TYPE = "visualization_msgs/msg/MarkerArray", "std_msgs/msg/String"
 
 
-def outline() -> bytes:
+def _outline() -> bytes:
     from visualization_msgs.msg import Marker, MarkerArray
 
     return serialize_message(MarkerArray(markers=[Marker(ns="chamber", id=1)]))
+
+
+# Serialised once: rclpy's CDR leaves alignment padding unset (byte 21, after the empty
+# frame_id, holds whatever the buffer held), so two serialisations of one message may differ
+# (seen under load); the bag must repeat the bytes it was given, so the tests compare with those.
+OUTLINE = _outline()
 
 
 def event(i: int) -> bytes:
@@ -49,7 +55,7 @@ def record_run(bag: BagRecorder, frames: int, width: int = 2000) -> Counter:
     """The outline once (latched), then `frames` clouds at 30 Hz log time and an event each;
     returns the messages written per topic."""
     t0 = 1_700_000_000_000_000_000
-    bag.write(MARKERS, outline(), t0, latched=True)
+    bag.write(MARKERS, OUTLINE, t0, latched=True)
     for i in range(frames):
         t = t0 + i * 33_333_333
         bag.write(PARTICLES, serialize_message(make_cloud(width, i / 30, seed=i)), t)
@@ -92,7 +98,7 @@ def test_split_by_size_reads_back_once_in_rosbags(tmp_path):
     for split, info in zip(splits, meta["files"], strict=True):
         assert split.stat().st_size <= 300_000 + 50_000  # payload cap plus schemas and index
         alone = list(iter_messages(split))  # each split stands alone: outline and parameters
-        assert alone[0].topic == MARKERS and alone[0].data == outline()
+        assert alone[0].topic == MARKERS and alone[0].data == OUTLINE
         assert read_metadata(split)["particle_sim.parameters"] == PARAMETERS
         assert len(alone) == info["message_count"]
         assert info["starting_time"]["nanoseconds_since_epoch"] == alone[0].log_time_ns
@@ -200,11 +206,11 @@ def test_unwritable_parent_is_a_recording_error():
 
 def test_a_latched_message_that_splits_is_written_once(tmp_path):
     cloud = serialize_message(make_cloud(3000, 0.0))
-    bag = open_bag(tmp_path / "latched", max_bag_size=len(outline()) + len(cloud))
+    bag = open_bag(tmp_path / "latched", max_bag_size=len(OUTLINE) + len(cloud))
     t0 = 1_700_000_000_000_000_000
-    bag.write(MARKERS, outline(), t0, latched=True)
+    bag.write(MARKERS, OUTLINE, t0, latched=True)
     bag.write(PARTICLES, cloud, t0 + 1)  # fills split 0
-    newer = outline() + b"\0\0\0\0"
+    newer = OUTLINE + b"\0\0\0\0"
     bag.write(MARKERS, newer, t0 + 2, latched=True)  # opens split 1
     bag.write(EVENTS, event(0), t0 + 3)
     bag.write(PARTICLES, cloud, t0 + 4)  # opens split 2

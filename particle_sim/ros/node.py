@@ -16,10 +16,11 @@ QoS (all reliable, volatile unless said):
 - `~/markers` depth 2 for particles/trails/impacts/fates, plus a second, transient-local depth-1
   publisher on the same topic for the chamber outline (latched: a late RViz still gets it).
 - `~/events` depth 1000: a boundary crossing of many particles arrives as a burst.
-- `/diagnostics` depth 10, `/clock` depth 1; `~/inject` and `/clicked_point` reliable and
-  KEEP_ALL: a flood waits in the reader (and DDS slows a reliable sender) while a tick runs,
-  instead of being overwritten unseen (a request the node never takes is one it cannot count);
-  `~/inject_cloud` depth 100 (a cloud can be large).
+- `/diagnostics` depth 10, `/clock` depth 1; `~/inject`, `~/inject_cloud` and
+  `/clicked_point` reliable and KEEP_ALL: a flood waits in the reader (and DDS slows a reliable
+  sender) while a tick runs, instead of being overwritten unseen (a request the node never
+  takes is one it cannot count: a depth-100 `~/inject_cloud` lost 200 of 477 clouds of a flood
+  on a loaded machine, issue 17).
 
 Hostile input and overload (SPEC §4): every input is validated in its callback; a refusal is a
 `rejected` event naming the field and the reason, a warning in the log and a count in
@@ -121,7 +122,6 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 # instead of having its requests overwritten unread in a full reader.
 INPUT_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
                        reliability=ReliabilityPolicy.RELIABLE)
-CLOUD_INPUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _ns(t: float) -> int:
@@ -177,7 +177,7 @@ class ParticleSimNode(Node):
         self._sub_inject = self.create_subscription(String, '~/inject', self._on_inject,
                                                     INPUT_QOS)
         self._sub_cloud = self.create_subscription(PointCloud2, '~/inject_cloud',
-                                                   self._on_inject_cloud, CLOUD_INPUT_QOS)
+                                                   self._on_inject_cloud, INPUT_QOS)
         self._sub_clicked = self.create_subscription(PointStamped, '/clicked_point',
                                                      self._on_clicked_point, INPUT_QOS)
         for sub, type_name in ((self._sub_inject, 'std_msgs/msg/String'),
