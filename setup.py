@@ -28,7 +28,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'particle_sim_node = particle_sim.ros.node:main',
+            'particle_sim_node = particle_sim.ros.node_start:main',
             'particle-sim = particle_sim.cli.main:main',
         ],
     },

@@ -16,7 +16,10 @@ the same Python shares one cache per version of the kernel sources:
   to `physics/forces.py` thus also renews the stepper kernels that inline it, which numba's own
   per-file stamp misses. Identical sources at another path (a colcon install) hit the cache.
 
-numba still checks, per function, its own version, the bytecode, the signature and the CPU.
+Importing this module installs the locator: `flows`, `physics` and `engine` import it first
+thing, so it is in place before any of their kernels is decorated (the package's root stays
+light, so that `particle_sim_node` can catch Ctrl-C before its heavy imports). numba still checks,
+per function, its own version, the bytecode, the signature and the CPU.
 `compile_notice` says when a compilation (a cache miss) starts and records how long it took, so
 that the next one can be announced with an estimate.
 """
@@ -122,9 +125,8 @@ class PackageCacheLocator(_base_locator()):
 
 
 def install() -> None:
-    """Put `PackageCacheLocator` first among numba's locators (before any kernel of the package
-    is decorated: `particle_sim/__init__.py` calls this). A locator list given in
-    NUMBA_CACHE_LOCATOR_CLASSES still overrides it."""
+    """Put `PackageCacheLocator` first among numba's locators (idempotent; done on import). A
+    locator list given in NUMBA_CACHE_LOCATOR_CLASSES still overrides it."""
     from numba.core.caching import CacheImpl
 
     if PackageCacheLocator not in CacheImpl._locator_classes:
@@ -173,3 +175,6 @@ def compile_notice(notify: Callable[[float], None]) -> Iterator[dict[str, float]
     if 'start' in result:
         result['seconds'] = time.monotonic() - result['start']
         _save_compile_time(result['seconds'])
+
+
+install()

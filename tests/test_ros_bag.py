@@ -25,6 +25,12 @@ REQUEST = ('{{count: 300, position: {{r: 0.5, z: 2.5}}, spread: {{r: 0.9, theta:
            'diameter: 5.0e-6, label: bag{i}}}')
 
 
+def first_stamp(raw: bytes) -> tuple[int, int]:
+    """(sec, nanosec) that a recorded message starts with: a rosgraph_msgs/Clock's clock, a
+    PointCloud2's header stamp (CDR: 4-byte header, int32, uint32)."""
+    return (int.from_bytes(raw[4:8], 'little', signed=True), int.from_bytes(raw[8:12], 'little'))
+
+
 def cdr_string(raw: bytes) -> dict:
     """A recorded std_msgs/String event (CDR: 4-byte header, uint32 length, text, NUL)."""
     n = int.from_bytes(raw[4:8], 'little')
@@ -70,12 +76,23 @@ def test_node_records_a_split_bag_with_the_cloud_at_5_hz(colcon_install, ros_env
     recorded_injected = sorted(event['label'] for event in map(cdr_string, (
         raw for tp, _, raw in messages if tp == EVENTS)) if event['type'] == 'injected')
     assert recorded_injected == received_injected
-    # The cloud thinned to 5 Hz of wall time, the other topics complete (/clock at 30 Hz).
+    # The cloud thinned to 5 Hz of wall time, of the frames the node made: at most 5 a second,
+    # and one in each 0.2 s slot in which a tick came (on a loaded machine ticks come late or are
+    # skipped, so wall-clock rates alone would measure the machine).
     cloud_times = np.array([t for tp, t, _ in messages if tp == PARTICLES]) * 1e-9
+    tick_times = np.array([t for tp, t, _ in messages if tp == '/clock']) * 1e-9
     span = cloud_times[-1] - cloud_times[0]
     assert span > 15
-    assert 4.5 <= (len(cloud_times) - 1) / span <= 5.5
-    assert counts['/clock'] > 5 * counts[PARTICLES]
+    assert (len(cloud_times) - 1) / span <= 5.5
+    ticks = tick_times[(tick_times >= cloud_times[0]) & (tick_times <= cloud_times[-1])]
+    slots_with_a_tick = len(np.unique(np.floor((ticks - cloud_times[0]) / 0.2)))
+    assert len(cloud_times) >= 0.9 * slots_with_a_tick, (len(cloud_times), slots_with_a_tick)
+    # every recorded cloud is the frame of a recorded tick (its stamp is a /clock time)
+    clock_stamps = {first_stamp(raw) for tp, _, raw in messages if tp == '/clock'}
+    assert all(first_stamp(raw) in clock_stamps for tp, _, raw in messages if tp == PARTICLES)
+    print(f'\n{len(cloud_times)} clouds in {span:.1f} s ({(len(cloud_times) - 1) / span:.2f} Hz) '
+          f'of {len(ticks)} ticks ({len(ticks) / span:.1f} Hz), {slots_with_a_tick} slots of '
+          '0.2 s with a tick')
 
 
 def test_node_bag_with_interventions_resimulates_from_the_thinned_cloud(

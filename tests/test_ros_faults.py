@@ -81,17 +81,23 @@ def test_disk_full_while_recording_stops_the_recording_not_the_node(
     try:
         c = client
         assert c.wait_for_node()
-        c.send('{count: 3000, position: {r: 0.3, z: 0.5}, spread: {r: 0.4, theta: 6.283}, '
-               'diameter: 1.0e-6, label: fill}')
-        assert c.spin_until(lambda: c.of_type('recording_failed'), 40.0), 'no recording_failed'
+        # 2000 particles make 56 kB clouds that fill the MiB in a second; of 25 um, so that the
+        # engine's speed is not what is waited for (1 um ones slowed the simulation so far that
+        # 2 ms of simulated time took longer than the test waited, on a loaded machine)
+        c.send('{count: 2000, position: {r: 0.3, z: 0.5}, spread: {r: 0.4, theta: 6.283}, '
+               'diameter: 25.0e-6, label: fill}')
+        assert c.spin_until(lambda: c.of_type('recording_failed'), 120.0), 'no recording_failed'
         failed = c.of_type('recording_failed')[0]
         assert str(bag) in failed['reason'] and 'write failed' in failed['reason']
         assert c.spin_until(lambda: c.diagnostics.get('recording', '').startswith('recording'),
-                            5.0)
-        t_failed = c.sim_time()
-        assert c.spin_until(lambda: c.sim_time() > t_failed + 0.002, 10.0)
+                            30.0)
+        # the simulation goes on: 30 more ticks, each advancing simulated time
+        seen = len(c.clock)
+        assert c.spin_until(lambda: len(c.clock) > seen + 30, 120.0)
+        times = [t for _, t in c.clock[seen:]]
+        assert all(b > a for a, b in zip(times, times[1:], strict=False))
         c.send('{count: 2, label: after}')
-        assert c.spin_until(lambda: c.labelled('after', {'injected'}), 10.0)
+        assert c.spin_until(lambda: c.labelled('after', {'injected'}), 60.0)
         assert proc.poll() is None
     finally:
         out = stop_node(proc, signal.SIGINT)
@@ -133,7 +139,7 @@ def test_sigkill_leaves_the_bag_readable_to_its_last_chunk(colcon_install, ros_e
     assert c.wait_for_node()
     c.send('{count: 2000, position: {r: 0.3, z: 0.5}, spread: {r: 0.4, theta: 6.283}, '
            'diameter: 1.0e-6, label: kill}')
-    assert c.spin_until(lambda: c.labelled('kill', {'injected'}), 30.0)
+    assert c.spin_until(lambda: c.labelled('kill', {'injected'}), 60.0)
     _wait_for_bag(bag, size=3 << 20)  # a few 1 MiB chunks closed
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=10)

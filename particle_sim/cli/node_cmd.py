@@ -23,7 +23,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..ros.node import main
+    from ..ros.node_start import main
 
     ros_args = list(args.passthrough_args)
     if args.serve_web:

@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import time
 from collections import Counter, deque
 from typing import Any
@@ -86,6 +85,7 @@ from ..recording.mcap_writer import RecordingError
 from ..recording.thinning import FrameThinner
 from . import messages
 from .cdr import CdrWriter
+from .node_start import StartUp
 from .parameters import check_changes, declare_parameters
 
 MAX_QUEUED_REQUESTS = 1000
@@ -655,29 +655,13 @@ class ParticleSimNode(Node):
         self.get_logger().info(f'parameters changed: {changes}')
 
 
-class _StartUp:
-    """SIGINT's and SIGTERM's Python handler. While the node starts (the tracer may be compiling
-    for a minute, holding the main thread in numba) it raises KeyboardInterrupt, so Ctrl-C ends
-    the start at once: nothing is recorded yet. Once the node spins it does nothing, and the
-    shutdown arrives through rclpy only (see `main`)."""
-
-    def __init__(self) -> None:
-        self.starting = True
-        self.interrupted = False
-
-    def __call__(self, signum, frame) -> None:
-        if self.starting:
-            self.interrupted = True
-            raise KeyboardInterrupt
-
-
 def _announce_compile(estimate_s: float) -> None:
     rclpy.logging.get_logger('particle_sim').info(
         f'compiling the tracer, first start only, ~{estimate_s:.0f} s (`make setup` or '
         '`particle-sim warm-up` compiles it ahead)')
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None, startup: StartUp | None = None) -> None:
     """`ros2 run particle_sim particle_sim_node`: spin until Ctrl-C or SIGTERM, then close.
 
     rclpy's default signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends
@@ -687,20 +671,21 @@ def main(args: list[str] | None = None) -> None:
     raises KeyboardInterrupt at whatever line runs, e.g. between publishing an event and
     recording it (the bag would lack a message a subscriber saw), so once the node spins that
     handler does nothing and the shutdown arrives only through rclpy, at a call into it. During
-    the start it interrupts (`_StartUp`): a compiling tracer makes no call into rclpy for a
-    minute. A compilation (numba's cache lacks the kernels) is announced before it starts.
+    the start it ends the process (`StartUp`, installed by `node_start.main` before the
+    imports): a compiling tracer makes no call into rclpy for a minute. A compilation (numba's
+    cache lacks the kernels) is announced before it starts.
     """
     from ..kernel_cache import compile_notice
 
-    startup = _StartUp()
-    signal.signal(signal.SIGINT, startup)
-    signal.signal(signal.SIGTERM, startup)
+    if startup is None:
+        startup = StartUp()
+        startup.install()
     node = None
     try:
         rclpy.init(args=args)
         with compile_notice(_announce_compile):
             node = ParticleSimNode()
-        startup.starting = False
+        startup.started()
         rclpy.spin(node)
     except ExternalShutdownException:
         pass
@@ -710,15 +695,13 @@ def main(args: list[str] | None = None) -> None:
     except RecordingError as exc:
         rclpy.logging.get_logger('particle_sim').fatal(f'cannot record: {exc}')
         raise SystemExit(2) from None
-    except BaseException:
-        # A signal during the start interrupts it wherever it is (numba may wrap the
-        # KeyboardInterrupt); one while spinning shuts the context down under a running
-        # callback, whose next publish then raises (RCLError: context is invalid): both are the
-        # ordinary end, not a failure.
-        if not startup.interrupted and (node is None or rclpy.ok()):
+    except Exception:
+        # A signal shuts the context down under a running callback, whose next publish then
+        # raises (RCLError: context is invalid): that is the ordinary end, not a failure.
+        if node is None or rclpy.ok():
             raise
     finally:
-        startup.starting = False
+        startup.started()
         if node is not None:
             node.close_recorders()
             node.destroy_node()

@@ -1,0 +1,45 @@
+"""The `particle_sim_node` executable: Ctrl-C ends it at once at any moment of its start.
+
+The node takes seconds to import (rclpy, numpy, numba: 2 s quiet, over 9 s on a loaded 2-core
+machine) and, when numba's cache lacks the tracer, a minute to compile it, all in the main
+thread and without a call into rclpy. So this module imports nothing heavy: it installs
+`StartUp` as the SIGINT and SIGTERM handler, then imports and runs `node.main`. Until the node
+spins, a signal ends the process on the spot (`os._exit`: nothing is recorded yet, and
+unwinding a compile and tearing the interpreter down took 2 s on a busy machine); from then on
+the handler does nothing and the shutdown goes through rclpy (`node.main`).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+
+class StartUp:
+    """SIGINT's and SIGTERM's Python handler: exits while the node starts, idle afterwards."""
+
+    def __init__(self) -> None:
+        self.starting = True
+
+    def install(self) -> None:
+        signal.signal(signal.SIGINT, self)
+        signal.signal(signal.SIGTERM, self)
+
+    def started(self) -> None:
+        self.starting = False
+
+    def __call__(self, signum, frame) -> None:
+        if self.starting:
+            for stream in (sys.stdout, sys.stderr):
+                stream.flush()
+            os._exit(0)
+
+
+def main(args: list[str] | None = None) -> None:
+    """`ros2 run particle_sim particle_sim_node` (and `particle-sim node`)."""
+    startup = StartUp()
+    startup.install()
+    from .node import main as node_main
+
+    node_main(args, startup)
