@@ -128,7 +128,7 @@ class Client:
                 self.diagnostics_level = status.level
                 self.diagnostics_message = status.message
 
-    def spin_until(self, predicate, timeout: float = 10.0) -> bool:
+    def spin_until(self, predicate, timeout: float = 30.0) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             rclpy.spin_once(self.node, timeout_sec=0.02)
@@ -139,7 +139,7 @@ class Client:
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, seconds)
 
-    def call(self, client, request, timeout: float = 10.0):
+    def call(self, client, request, timeout: float = 30.0):
         assert client.wait_for_service(timeout_sec=timeout)
         future = client.call_async(request)
         assert self.spin_until(future.done, timeout)

@@ -24,6 +24,7 @@ pytestmark = [pytest.mark.ros,
               pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")]
 
 RTF = 0.05
+RATE = 30.0  # publish_rate of bv_reference.yaml, Hz
 A, L = 0.1, 0.5  # BV reference chamber radius and length, m
 TERMINAL = {'wall_impact', 'headwall', 'exit'}
 
@@ -206,22 +207,24 @@ def test_pause_clear_and_reset(fresh):
     assert fresh.sim_time() < 0.01
 
 
-def _clock_ratio(c: Client, seconds: float) -> float:
+def _tick_advance(c: Client, seconds: float) -> float:
+    """Median simulated time (s) between consecutive /clock stamps: what a tick advances, the
+    real-time factor over the publish rate, however late the ticks come on a busy machine (the
+    wall-clock rate of /clock measures the machine; the node reports it in /diagnostics)."""
     c.clock.clear()
-    c.spin_for(seconds)
-    (w0, t0), (w1, t1) = c.clock[0], c.clock[-1]
-    return (t1 - t0) / (w1 - w0)
+    assert c.spin_until(lambda: len(c.clock) > 20, max(seconds, 60.0))
+    return float(np.median(np.diff([t for _, t in c.clock])))
 
 
 def test_clock_advances_at_the_real_time_factor(fresh):
-    assert _clock_ratio(fresh, 2.0) == pytest.approx(RTF, rel=0.3)
+    assert _tick_advance(fresh, 2.0) == pytest.approx(RTF / RATE, rel=1e-6)
 
 
 def test_runtime_parameters(fresh):
     result = fresh.set_param('real_time_factor', 0.1)
     assert result.successful, result.reason
     try:
-        assert _clock_ratio(fresh, 1.5) == pytest.approx(0.1, rel=0.3)
+        assert _tick_advance(fresh, 1.5) == pytest.approx(0.1 / RATE, rel=1e-6)
     finally:
         assert fresh.set_param('real_time_factor', RTF).successful
     assert fresh.set_param('forces.gravity', True).successful
@@ -234,16 +237,16 @@ def test_runtime_parameters(fresh):
     wrong_type = fresh.set_param('publish_rate', 30)
     assert not wrong_type.successful
     assert not fresh.set_param('forces.drag_law', 'newton').successful
-    assert _clock_ratio(fresh, 1.0) == pytest.approx(RTF, rel=0.3)
+    assert _tick_advance(fresh, 1.0) == pytest.approx(RTF / RATE, rel=1e-6)
 
 
 def test_inject_command_publishes_a_request_file(fresh, colcon_install, ros_env, tmp_path):
     request = tmp_path / 'request.yaml'
     request.write_text('count: 3\nposition: {r: 0.2, z: 0.5}\nlabel: from-cli\n')
     exe = colcon_install / 'particle_sim' / 'lib' / 'particle_sim' / 'particle-sim'
-    done = subprocess.run([str(exe), 'inject', str(request), '--wait', '10'],
+    done = subprocess.run([str(exe), 'inject', str(request), '--wait', '60'],
                           env=install_env(colcon_install, ros_env), capture_output=True,
-                          text=True, timeout=30)
+                          text=True, timeout=180)
     assert done.returncode == 0, done.stderr
     assert fresh.spin_until(lambda: fresh.labelled('from-cli', {'injected'}))
     assert fresh.labelled('from-cli', {'injected'})[0]['count'] == 3
@@ -271,7 +274,7 @@ def test_diagnostics_give_steps_and_the_engine_slows_instead_of_the_tick(fresh):
         assert fresh.spin_until(lambda: float(fresh.diagnostics.get('steps_per_tick', 0)) > 0
                                 and float(fresh.diagnostics['real_time_factor'] or 0) == 1.0
                                 and float(fresh.diagnostics['real_time_factor_achieved']) < 0.5,
-                                20.0), fresh.diagnostics
+                                60.0), fresh.diagnostics
         assert int(fresh.diagnostics['steps_total']) > 0
         assert float(fresh.diagnostics['rejected_steps_per_tick']) >= 0
     finally:

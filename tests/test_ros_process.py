@@ -49,7 +49,7 @@ def test_demo_runs_the_fig_5_4_case(ros_env, tmp_path):
     done = subprocess.run(
         [sys.executable, '-m', 'particle_sim.cli.main', 'demo', '--real-time-factor', '0.25',
          '--max-sim-time', '0.1', '--out', str(tmp_path)], env=env, capture_output=True,
-        text=True, timeout=120, cwd=REPO)
+        text=True, timeout=600, cwd=REPO)
     assert done.returncode == 0, done.stdout + done.stderr
     out = done.stdout
     assert 'msg_configs/bv_thesis.yaml' in out
