@@ -119,6 +119,9 @@ def node_command(args, bag: Path) -> list[str]:
         'markers.max_particles': int(args.markers), 'markers.rate': float(args.markers_rate),
     }
     node = [str(Path(sys.executable).with_name('particle_sim_node'))]
+    if args.glibc_default:  # node.main without node_start, so without its mmap threshold
+        node = [sys.executable, '-c', 'import sys; from particle_sim.ros.node import main; '
+                'main(sys.argv)']
     if args.heap:
         node = [sys.executable, str(REPO / 'bench' / 'traced_node.py'), str(args.out / 'heap'),
                 str(args.log_every)]
@@ -327,6 +330,9 @@ def main() -> None:
     parser.add_argument('--cloud-rate', type=float, default=5.0)
     parser.add_argument('--markers', type=int, default=2000, help='markers.max_particles')
     parser.add_argument('--markers-rate', type=float, default=5.0)
+    parser.add_argument('--glibc-default', action='store_true',
+                        help="start the node without fixing glibc's mmap threshold (the "
+                        'comparison for ros/node_start.fix_mmap_threshold)')
     parser.add_argument('--heap', action='store_true',
                         help='run the node under tracemalloc (bench/traced_node.py): '
                         'OUT/heap/heap.csv and heap_growth.txt every --log-every s')
