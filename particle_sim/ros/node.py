@@ -16,10 +16,11 @@ QoS (all reliable, volatile unless said):
 - `~/markers` depth 2 for particles/trails/impacts/fates, plus a second, transient-local depth-1
   publisher on the same topic for the chamber outline (latched: a late RViz still gets it).
 - `~/events` depth 1000: a boundary crossing of many particles arrives as a burst.
-- `/diagnostics` depth 10, `/clock` depth 1; `~/inject` and `/clicked_point` reliable and
-  KEEP_ALL: a flood waits in the reader (and DDS slows a reliable sender) while a tick runs,
-  instead of being overwritten unseen (a request the node never takes is one it cannot count);
-  `~/inject_cloud` depth 100 (a cloud can be large).
+- `/diagnostics` depth 10, `/clock` depth 1; `~/inject`, `~/inject_cloud` and
+  `/clicked_point` reliable and KEEP_ALL: a flood waits in the reader (and DDS slows a reliable
+  sender) while a tick runs, instead of being overwritten unseen (a request the node never
+  takes is one it cannot count: a depth-100 `~/inject_cloud` lost 200 of 477 clouds of a flood
+  on a loaded machine, issue 17).
 
 Hostile input and overload (SPEC §4): every input is validated in its callback; a refusal is a
 `rejected` event naming the field and the reason, a warning in the log and a count in
@@ -55,7 +56,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import time
 from collections import Counter, deque
 from typing import Any
@@ -85,6 +85,7 @@ from ..recording.mcap_writer import RecordingError
 from ..recording.thinning import FrameThinner
 from . import messages
 from .cdr import CdrWriter
+from .node_start import StartUp
 from .parameters import check_changes, declare_parameters
 
 MAX_QUEUED_REQUESTS = 1000
@@ -121,7 +122,6 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 # instead of having its requests overwritten unread in a full reader.
 INPUT_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
                        reliability=ReliabilityPolicy.RELIABLE)
-CLOUD_INPUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _ns(t: float) -> int:
@@ -177,7 +177,7 @@ class ParticleSimNode(Node):
         self._sub_inject = self.create_subscription(String, '~/inject', self._on_inject,
                                                     INPUT_QOS)
         self._sub_cloud = self.create_subscription(PointCloud2, '~/inject_cloud',
-                                                   self._on_inject_cloud, CLOUD_INPUT_QOS)
+                                                   self._on_inject_cloud, INPUT_QOS)
         self._sub_clicked = self.create_subscription(PointStamped, '/clicked_point',
                                                      self._on_clicked_point, INPUT_QOS)
         for sub, type_name in ((self._sub_inject, 'std_msgs/msg/String'),
@@ -655,7 +655,13 @@ class ParticleSimNode(Node):
         self.get_logger().info(f'parameters changed: {changes}')
 
 
-def main(args: list[str] | None = None) -> None:
+def _announce_compile(estimate_s: float) -> None:
+    rclpy.logging.get_logger('particle_sim').info(
+        f'compiling the tracer, first start only, ~{estimate_s:.0f} s (`make setup` or '
+        '`particle-sim warm-up` compiles it ahead)')
+
+
+def main(args: list[str] | None = None, startup: StartUp | None = None) -> None:
     """`ros2 run particle_sim particle_sim_node`: spin until Ctrl-C or SIGTERM, then close.
 
     rclpy's default signal handlers turn SIGINT and SIGTERM into a context shutdown, which ends
@@ -663,14 +669,23 @@ def main(args: list[str] | None = None) -> None:
     (its publish fails on the shut-down context); the recorders are closed either way.
     rclpy's handler also calls the Python handler it replaced: Python's default for SIGINT
     raises KeyboardInterrupt at whatever line runs, e.g. between publishing an event and
-    recording it (the bag would lack a message a subscriber saw), so SIGINT's Python handler
-    is made a no-op and the shutdown arrives only through rclpy, at a call into it.
+    recording it (the bag would lack a message a subscriber saw), so once the node spins that
+    handler does nothing and the shutdown arrives only through rclpy, at a call into it. During
+    the start it ends the process (`StartUp`, installed by `node_start.main` before the
+    imports): a compiling tracer makes no call into rclpy for a minute. A compilation (numba's
+    cache lacks the kernels) is announced before it starts.
     """
-    signal.signal(signal.SIGINT, lambda signum, frame: None)
-    rclpy.init(args=args)
+    from ..kernel_cache import compile_notice
+
+    if startup is None:
+        startup = StartUp()
+        startup.install()
     node = None
     try:
-        node = ParticleSimNode()
+        rclpy.init(args=args)
+        with compile_notice(_announce_compile):
+            node = ParticleSimNode()
+        startup.started()
         rclpy.spin(node)
     except ExternalShutdownException:
         pass
@@ -686,8 +701,8 @@ def main(args: list[str] | None = None) -> None:
         if node is None or rclpy.ok():
             raise
     finally:
+        startup.started()
         if node is not None:
             node.close_recorders()
             node.destroy_node()
         rclpy.try_shutdown()
-
