@@ -7,8 +7,8 @@ Frames are real engine states: n particles of the BV reference case (r/a uniform
 (untimed; a short dt keeps all n alive), so positions and velocities compress as a run's do.
 Per frame, each timed on its own (median and p99 over the frames):
 
-- `cloud`: building the PointCloud2 CDR bytes (`ros.messages.particle_cloud`), which the node
-  needs to publish whether or not it records;
+- `cloud`: building the PointCloud2 CDR bytes (`recording.point_cloud.particle_cloud`), which
+  the node needs to publish whether or not it records;
 - `mcap write`: `McapRecorder.write` of those bytes (the caller's cost: the threaded writer only
   queues them);
 - `mcap writer thread`: the same frames through a synchronous `mcap` Writer with the recorder's
@@ -41,8 +41,8 @@ from particle_sim.engine.simulation import Simulation
 from particle_sim.physics.parameters import scenario
 from particle_sim.physics.params_file import read_params_file
 from particle_sim.recording import McapRecorder, RerunRecorder
+from particle_sim.recording.point_cloud import particle_cloud
 from particle_sim.recording.schemas import message_definition
-from particle_sim.ros.messages import particle_cloud
 
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO / 'msg_configs' / 'bv_reference.yaml'

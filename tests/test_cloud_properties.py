@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from sensor_msgs.msg import PointCloud2, PointField
 
-from particle_sim.ros.messages import _NUMPY_TYPES, CloudError, cloud_batch, cloud_to_arrays
+from particle_sim.recording.point_cloud import _NUMPY_TYPES, CloudError, cloud_to_arrays
+from particle_sim.ros.messages import cloud_batch
 
 A, L = 0.1, 0.5  # chamber radius and length, m
 MAX_COUNT = 50

@@ -10,16 +10,19 @@ import pytest
 import rerun as rr
 from test_recording_mcap import RERUN, write_bag
 
+from particle_sim.recording.display import diameter_colours
 from particle_sim.recording.mcap_writer import RecordingError
-from particle_sim.recording.rerun_recorder import RerunRecorder, diameter_colours, mcap_to_rrd
+from particle_sim.recording.rerun_recorder import RerunRecorder, mcap_to_rrd
 
 ENTITIES = (
     "/chamber",
     "/world/particles",
     "/world/trails",
     "/world/wall_impacts",
+    "/world/headwall",
     "/stats/live",
     "/stats/impacts",
+    "/stats/headwall",
     "/stats/confinement",
 )
 
@@ -52,10 +55,13 @@ def test_recorder_writes_every_entity(tmp_path: Path) -> None:
             rec.log_particles(t, positions, 10 ** rng.uniform(-6, -4, n), np.arange(n))
             trail.append(positions[0])
             rec.log_trails(t, [np.array(trail)] if k else [])
-            rec.log_impacts(t, [[0.1, 0.0, 0.1 * k]], [2e-5])
-            rec.log_scalars(t, n, k + 1, 1 - (k + 1) / 100)
+            rec.log_contacts(t, "wall_impact", [[0.1, 0.0, 0.1 * k]], [2e-5])
+            rec.log_contacts(t, "headwall", [[0.05, 0.0, 0.0]], [4e-5])
+            rec.log_scalars(t, n, {"injected": 100, "wall_impact": k + 1, "headwall": k,
+                                   "exit": 3})
         rec.log_particles(0.2, positions, np.full(n, 1e-5), np.arange(n), colour_by="id")
-        rec.log_scalar_series(np.array([0.25, 0.3]), [50, 40], [5, 6], [0.95, 0.94])
+        rec.log_scalar_series(np.array([0.25, 0.3]), [50, 40], [5, 6], [1, 2],
+                              [0.95, float("nan")])
     rec.close()  # idempotent
     rec.log_particles(1.0, positions, np.full(n, 1e-5), np.arange(n))  # ignored after close
     assert rr.get_global_data_recording() is None, "must not create or use the global stream"
@@ -66,6 +72,24 @@ def test_recorder_writes_every_entity(tmp_path: Path) -> None:
     assert "Points3D:positions" in entities["/world/particles"]
     assert "particle_id" in entities["/world/particles"]
     assert "Scalars:scalars" in entities["/stats/confinement"]
+
+
+def test_a_file_opens_on_the_window_with_particles(tmp_path: Path) -> None:
+    """The closing blueprint selects the first to the last frame with a live particle and loops
+    over it, with the count axes from 0 to their largest value and the fraction 0..1."""
+    path = tmp_path / "run.rrd"
+    with RerunRecorder(path, chamber_radius=0.1, chamber_length=0.5, kind="bv") as rec:
+        for k in range(10):
+            n = 3 if 2 <= k <= 6 else 0
+            rec.log_particles(0.01 * k, np.full((n, 3), 0.01), np.full(n, 1e-5), np.arange(n))
+            rec.log_scalars(0.01 * k, n, {"injected": 3, "wall_impact": min(k, 4), "exit": 1})
+    printed = subprocess.run([RERUN, "rrd", "print", "-vvv", str(path)], capture_output=True,
+                             text=True).stdout
+    panel = printed[printed.rindex("TimePanelBlueprint"):]
+    assert "20000000" in panel and "60000000" in panel  # 0.02 s .. 0.06 s, in ns
+    assert "LoopMode" in printed or "loop_mode" in printed
+    assert "[0.0, 1.05]" in printed  # the fraction's axis
+    assert "[0.0, 4.2]" in printed  # 1.05 x the largest contact count
 
 
 def test_unwritable_rrd_path_raises(tmp_path: Path) -> None:
@@ -88,7 +112,7 @@ def test_mcap_to_rrd(tmp_path: Path) -> None:
     rrd = tmp_path / "run.rrd"
     assert mcap_to_rrd(bag, rrd) == 5  # chamber size and kind from the bag's metadata
     entities = rrd_entities(rrd)
-    for entity in ENTITIES:
+    for entity in set(ENTITIES) - {"/world/headwall"}:  # the bag has no headwall contact
         assert entity in entities, sorted(entities)
     explicit = tmp_path / "explicit.rrd"
     assert mcap_to_rrd(bag, explicit, chamber_radius=0.2, chamber_length=1.0, kind="srm") == 5

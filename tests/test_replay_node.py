@@ -26,9 +26,10 @@ def test_node_bag_with_parameter_change_pause_clear_and_reset_resimulates(
     assert proc.returncode == 0, out
     with open(bag, 'rb') as f:
         channels = make_reader(f).get_summary().channels.values()
-    (markers,) = [ch for ch in channels if ch.topic == '/particle_sim/markers']
-    qos = markers.metadata['offered_qos_profiles']
-    assert 'durability: volatile' in qos and 'durability: transient_local' in qos  # outline
+    qos = {ch.topic: ch.metadata['offered_qos_profiles'] for ch in channels}
+    assert 'durability: volatile' in qos['/particle_sim/markers']  # one durability per topic
+    assert 'transient_local' not in qos['/particle_sim/markers']
+    assert 'durability: transient_local' in qos['/particle_sim/chamber']  # the latched outline
     report = resimulate(bag)
     assert report.ok, report.mismatches[:5]
     assert report.requests == 3 and report.frames > 20 and report.points > 0

@@ -88,7 +88,7 @@ def test_node_bag_with_interventions_resimulates_from_the_thinned_cloud(
             _intervene(c)
             assert c.set_param('record.cloud_rate', 10.0).successful  # at run time
             refused = c.set_param('record.max_bag_size', 1000)
-            assert not refused.successful and 'restart the node' in refused.reason
+            assert not refused.successful and 'read-only' in refused.reason
             c.spin_for(1.0)
     finally:
         out = stop_node(proc)

@@ -12,7 +12,7 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from particle_sim.physics.parameters import SPECS
-from particle_sim.ros.messages import cloud_to_arrays
+from particle_sim.recording.point_cloud import cloud_to_arrays
 
 pytestmark = [pytest.mark.ros,
               pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")]

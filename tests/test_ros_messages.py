@@ -10,6 +10,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker, MarkerArray
 
 from particle_sim.physics.parameters import PARAMETERS, ParameterError, defaults
+from particle_sim.recording import display, point_cloud
 from particle_sim.ros import messages
 from particle_sim.ros.parameters import check_changes, descriptor
 
@@ -25,7 +26,7 @@ def _state(n: int, seed: int = 0):
 def _reference_cloud(state, diameter, ids, stamp_ns: int, frame: str) -> PointCloud2:
     """The same cloud built the ordinary way, with rclpy message objects."""
     n = len(ids)
-    points = np.zeros(n, messages.CLOUD_DTYPE)
+    points = np.zeros(n, point_cloud.CLOUD_DTYPE)
     for row, name in enumerate(('x', 'y', 'z', 'vx', 'vy', 'vz')):
         points[name] = state[row]
     points['diameter'], points['id'] = diameter, ids
@@ -34,7 +35,7 @@ def _reference_cloud(state, diameter, ids, stamp_ns: int, frame: str) -> PointCl
     msg.header.frame_id = frame
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
     msg.fields = [PointField(name=name, offset=4 * i, datatype=t, count=1)
-                  for i, (name, t) in enumerate(messages.CLOUD_FIELDS)]
+                  for i, (name, t) in enumerate(point_cloud.CLOUD_FIELDS)]
     msg.data = points.tobytes()
     return msg
 
@@ -42,7 +43,7 @@ def _reference_cloud(state, diameter, ids, stamp_ns: int, frame: str) -> PointCl
 @pytest.mark.parametrize('n', [0, 1, 5, 1000])
 def test_cloud_cdr_matches_rclpy_serialisation(n):
     state, diameter, ids = _state(n)
-    ours = messages.particle_cloud(state, diameter, ids, 12_345_678_901, 'chamber')
+    ours = point_cloud.particle_cloud(state, diameter, ids, 12_345_678_901, 'chamber')
     reference = _reference_cloud(state, diameter, ids, 12_345_678_901, 'chamber')
     theirs = serialize_message(reference)
     # Fast CDR leaves alignment padding uninitialised, so compare modulo padding: the same
@@ -53,17 +54,17 @@ def test_cloud_cdr_matches_rclpy_serialisation(n):
 
 
 def test_empty_cloud_keeps_point_step():
-    msg = deserialize_message(messages.particle_cloud(
+    msg = deserialize_message(point_cloud.particle_cloud(
         np.zeros((6, 0)), np.zeros(0), np.zeros(0, np.uint32), 0, 'chamber'), PointCloud2)
     assert (msg.point_step, msg.width, msg.row_step, len(msg.data)) == (32, 0, 0, 0)
-    assert [f.name for f in msg.fields] == [name for name, _ in messages.CLOUD_FIELDS]
+    assert [f.name for f in msg.fields] == [name for name, _ in point_cloud.CLOUD_FIELDS]
 
 
 def test_cloud_decode_round_trip():
     state, diameter, ids = _state(100)
-    msg = deserialize_message(messages.particle_cloud(state, diameter, ids, 0, 'chamber'),
+    msg = deserialize_message(point_cloud.particle_cloud(state, diameter, ids, 0, 'chamber'),
                               PointCloud2)
-    arrays = messages.cloud_to_arrays(msg)
+    arrays = point_cloud.cloud_to_arrays(msg)
     for row, name in enumerate(('x', 'y', 'z', 'vx', 'vy', 'vz')):
         assert np.allclose(arrays[name], state[row].astype(np.float32))
     assert np.array_equal(arrays['id'], ids) and arrays['id'].dtype == np.uint32
@@ -74,8 +75,8 @@ def _bad(change):
     state, diameter, ids = _state(4)
     msg = _reference_cloud(state, diameter, ids, 0, 'chamber')
     change(msg)
-    with pytest.raises(messages.CloudError) as err:
-        messages.cloud_to_arrays(msg)
+    with pytest.raises(point_cloud.CloudError) as err:
+        point_cloud.cloud_to_arrays(msg)
     return err.value.field
 
 
@@ -111,7 +112,7 @@ def test_marker_array_cdr_decodes_to_the_markers():
         ('particles', 0, Marker.SPHERE_LIST, 0)]
     spheres = decoded.markers[2]
     assert len(spheres.points) == len(spheres.colors) == 10
-    assert spheres.points[3].x == positions[messages.sample_evenly(30, 10)[3], 0]
+    assert spheres.points[3].x == positions[display.sample_evenly(30, 10)[3], 0]
     assert spheres.header.frame_id == 'chamber' and spheres.header.stamp.sec == 1
     assert spheres.pose.orientation.w == 1.0
     assert len(serialize_message(decoded)) == len(data)
@@ -120,7 +121,7 @@ def test_marker_array_cdr_decodes_to_the_markers():
 
 
 def test_trails_follow_particles_by_id():
-    trails = messages.Trails(length=3, capacity=2)
+    trails = display.Trails(length=3, capacity=2)
     ids = np.array([0, 1, 2], np.uint32)
     for k in range(4):
         trails.update(ids, np.vstack([np.arange(3.0) + 10 * k, np.zeros(3), np.zeros(3)]))
@@ -143,6 +144,34 @@ def test_descriptors_carry_units_and_ranges():
     assert radius.floating_point_range[0].from_value == pytest.approx(1e-4)
     assert by_name['max_particles'].integer_range[0].to_value == 10_000_000
     assert 'run time' in by_name['publish_rate'].description
+
+
+def test_parameters_that_cannot_change_are_read_only():
+    """`ros2 param describe` shows `Read only: true` for the geometry, the gas, the frames and
+    the recording, and rclpy refuses a change of them before our callback runs."""
+    read_only = {p.name for p in PARAMETERS if descriptor(p).read_only}
+    assert {'chamber', 'chamber_radius', 'length_ratio', 'frame_id', 'parent_frame',
+            'gas.density', 'record.mcap', 'seed'} <= read_only
+    assert not read_only & {'forces.saffman', 'real_time_factor', 'publish_rate', 'tolerance',
+                            'markers.rate', 'gravity'}
+    assert read_only == {p.name for p in PARAMETERS if not p.runtime}
+
+
+def test_static_transform_is_the_identity_from_the_parent_frame():
+    t = messages.static_transform('world', 'chamber')
+    assert (t.header.frame_id, t.child_frame_id) == ('world', 'chamber')
+    tr, q = t.transform.translation, t.transform.rotation
+    assert (tr.x, tr.y, tr.z, q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    assert t.header.stamp.sec == 0 and t.header.stamp.nanosec == 0
+
+
+def test_node_help_prints_usage_without_starting(capsys):
+    from particle_sim.ros.node import main
+
+    main(['particle_sim_node', '--help', '--ros-args', '-p', 'chamber:=srm'])
+    out = capsys.readouterr().out
+    assert out.startswith('usage: particle_sim_node') and '--params-file' in out
+    assert all(f'  {p.name} = ' in out for p in PARAMETERS)
 
 
 def test_check_changes_refuses_fixed_and_bad_values():

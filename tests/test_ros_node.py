@@ -16,7 +16,7 @@ from std_srvs.srv import SetBool, Trigger
 from particle_sim.engine.simulation import Simulation
 from particle_sim.physics.parameters import scenario
 from particle_sim.physics.params_file import read_params_file
-from particle_sim.ros.messages import CLOUD_FIELDS, cloud_to_arrays
+from particle_sim.recording.point_cloud import CLOUD_FIELDS, cloud_to_arrays
 
 # lark (imported by rosidl's parser for the parameter services' type descriptions) imports the
 # deprecated sre_* modules of Python 3.11.
@@ -228,7 +228,7 @@ def test_runtime_parameters(fresh):
     assert fresh.set_param('forces.gravity', False).successful
     refused = fresh.set_param('chamber_radius', 0.2)
     assert not refused.successful
-    assert 'chamber_radius' in refused.reason and 'restart the node' in refused.reason
+    assert refused.reason == 'Trying to set a read-only parameter: chamber_radius.'
     negative = fresh.set_param('publish_rate', -1.0)
     assert not negative.successful and negative.reason
     wrong_type = fresh.set_param('publish_rate', 30)

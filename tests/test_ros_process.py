@@ -54,7 +54,7 @@ def test_demo_runs_the_fig_5_4_case(ros_env, tmp_path):
     out = done.stdout
     assert 'msg_configs/bv_thesis.yaml' in out
     # the four demo requests and one wave of the size spread (at 0.05 s)
-    assert 'injected 409' in out and 'confinement fraction' in out
+    assert 'injected 409' in out and 'confinement 0.' in out
     rows = [line.split() for line in out.splitlines() if 'fig5-4 r/a=' in line]
     fates = {(row[1], row[2]): row[3] for row in rows}
     for start in ('r/a=0.1', 'r/a=0.5', 'r/a=0.9'):

@@ -42,7 +42,8 @@ def test_columns_and_counts_are_spec_section_6(one_worker):
         assert all(0 <= i < 400 for i in mine)
         fates = sum(int(r[c]) for c in ('wall_impact', 'headwall', 'exit', 'invalid'))
         assert fates == len(mine) and fates + int(r['still_live']) == int(r['injected']) == 400
-        assert float(r['confinement']) == pytest.approx(1 - int(r['wall_impact']) / 400)
+        known = sum(int(r[c]) for c in ('wall_impact', 'headwall', 'exit'))
+        assert float(r['confinement']) == pytest.approx(int(r['exit']) / known)
     assert set(table.column('type').to_pylist()) <= {'wall_impact', 'headwall', 'exit'}
     assert set(table.column('label').to_pylist()) == {'faults'}
     assert min(table.column('steps').to_pylist()) > 0

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import yaml
 
+from ..engine.confinement import describe
 from .inject_cmd import publish_requests
 
 REPO = Path(__file__).resolve().parents[2]
@@ -247,8 +248,7 @@ def _summary(w: _Watcher, params_file: Path, run_dir: Path | None) -> None:
     print(f'injected {w.injected}, wall impacts {wall}, exits {exits}, headwall '
           f'{w.outcomes["headwall"]}, still live {w.injected - w.done}'
           + (f', rejected requests {len(w.rejected)}' if w.rejected else ''))
-    if w.injected:
-        print(f'confinement fraction (exited without hitting the wall): {exits / w.injected:.3f}')
+    print(describe(w.outcomes))
     if w.fig:
         print('\nFig. 5-4 particles:  label             D (um)  outcome       t (s)   r/a    z/a')
         for e in sorted(w.fig, key=lambda e: (e['label'], e['diameter'])):

@@ -95,6 +95,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
        runtime=True),
     _p('markers.rate', 10.0, 'MarkerArray publication rate', 'Hz', 0.01, 1000.0, runtime=True),
     _p('frame_id', 'chamber', 'frame of published positions'),
+    _p('parent_frame', 'world', 'parent of frame_id in the identity transform on /tf_static'),
     _p('seed', 0, 'random seed for injection jitter', '', 0, 2**31 - 1),
     _p('record.mcap', '', 'MCAP output path; empty = off'),
     _p('record.rrd', '', 'Rerun .rrd output path, or the rerun+http://HOST:PORT/proxy URL of a '

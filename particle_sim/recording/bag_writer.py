@@ -59,8 +59,9 @@ class BagRecorder:
     ``max_bag_size`` in bytes of message payload per split, ``max_bag_duration`` in seconds of
     log time per split, ``max_disk`` in bytes of payload in the directory (0 = no limit for
     each). ``metadata``, ``chunk_size`` and ``compression`` are passed to every split's
-    :class:`McapRecorder`. The interface is McapRecorder's (``add_topic``, ``write``,
-    ``write_message``, ``close``, ``error``, ``failed``) plus ``latched`` topics.
+    :class:`McapRecorder`. Both are a ``session.Recorder`` (``add_topic``, ``write``,
+    ``close``, ``failed``, ``notices``, ``stats``); this one also repeats ``latched`` messages
+    in every split and reports deleted splits and a stop in ``notices``.
     """
 
     def __init__(
@@ -124,6 +125,11 @@ class BagRecorder:
         """The split files in the directory now (not deleted), oldest first."""
         with self._lock:
             return [self.path / s.stats.path for s in self._splits]
+
+    def stats(self) -> dict[str, int]:
+        """Figures for /diagnostics: splits in the directory now, splits deleted for
+        ``max_disk``."""
+        return {"bag_splits": len(self.splits), "bag_deleted_splits": self.deleted_splits}
 
     def add_topic(self, topic: str, type_name: str, qos: str | None = None) -> int:
         """Register ``topic`` (as :meth:`McapRecorder.add_topic`) in this and every later split."""

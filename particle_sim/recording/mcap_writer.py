@@ -96,6 +96,7 @@ class McapRecorder:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}: {compression!r}")
         self.path = Path(path)
         self.error: RecordingError | None = None
+        self.notices: list[dict[str, object]] = []  # a single file has none (Recorder protocol)
         self._error_raised = False
         self._closed = False
         self._channels: dict[str, tuple[int, str]] = {}
@@ -131,6 +132,10 @@ class McapRecorder:
     def failed(self) -> bool:
         """True after an I/O error: the file is readable up to its last closed chunk."""
         return self.error is not None
+
+    def stats(self) -> dict[str, int]:
+        """Figures for /diagnostics beyond on/off: none for a single file."""
+        return {}
 
     def add_topic(self, topic: str, type_name: str, qos: str | None = None) -> int:
         """Register ``topic`` of ROS type ``type_name`` (e.g. ``'std_msgs/msg/String'``).

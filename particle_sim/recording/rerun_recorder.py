@@ -7,21 +7,26 @@ Entities (chamber frame, metres; timeline ``sim_time``, a duration in seconds):
 - ``legend/diameter``: static colour scale beside the chamber (swatches 1-100 um, labelled).
 - ``world/particles``: Points3D of the live particles, with a ``particle_id`` component.
 - ``world/trails``: LineStrips3D, recent positions of (some) particles.
-- ``world/wall_impacts``: Points3D, every wall impact so far (the thesis's "hot spots").
-- ``stats/live``, ``stats/impacts``, ``stats/confinement``: Scalars.
+- ``world/wall_impacts``: Points3D, every wall impact so far (the thesis's "hot spots"),
+  coloured by diameter; ``world/headwall``: every headwall contact so far, in one colour
+  (orange) so that they stand apart from the wall impacts at the headwall corner.
+- ``stats/live``, ``stats/impacts``, ``stats/headwall``: Scalars (counts);
+  ``stats/confinement``: the confinement fraction (``engine.confinement``: exits among the
+  particles whose fate is known), not logged while no fate is known.
 
 Point size: a particle's physical radius (0.5-50 um) would be invisible in a 0.1 m chamber, so
 points are drawn with a display radius in UI points that grows with log10(diameter), from 1.5 pt
-at 1 um to 4 pt at 100 um. Colour: diameter on a log10 viridis map fixed from 1 um (dark) to
-100 um (yellow), so a colour means the same size in every frame and every run; or, with
-``colour_by='id'``, a fixed colour per particle id.
+at 1 um to 4 pt at 100 um. Colour: diameter on the fixed log10 viridis map of ``display`` (1 um
+dark to 100 um yellow, as the RViz markers); or, with ``colour_by='id'``, a fixed colour per
+particle id.
 
 Blueprint (what the viewer opens on): the 3D view framing the whole chamber from outside, its
-axis upright, the colour scale beside it and the three series to the right. The viewer opens a
-file at its last frame (``make run`` ends with particles in the chamber); clicking the
-live-particles plot moves the time cursor there. (Rerun 0.41's blueprint cannot set the time
-cursor; a second blueprint sent at the end, e.g. to select the busiest window, makes the viewer
-open at the start of the recording instead, where the chamber is still empty.)
+axis upright, the colour scale beside it and the series to the right (live count; wall impacts
+and headwall contacts; confinement). A file is closed with a second blueprint that selects the
+window in which particles were in the chamber (``time_selection``, the first to the last frame
+with a live particle) and plays it in a loop (``loop_mode='selection'``), with the count axes
+from 0 to their largest value and the confinement axis 0..1, so a recording of any length
+opens on particles, not on the empty chamber at its start or end.
 
 Destination: a path writes a file; a ``rerun+http://HOST:PORT/proxy`` URL streams to a running
 viewer or ``rerun --serve-grpc`` server (watch live); ``serve_web`` serves the web viewer.
@@ -33,51 +38,32 @@ import json
 import os
 import urllib.parse
 import uuid
-from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..engine.confinement import FateTally, confinement_fraction
+from .display import D_RANGE, Trails, chamber_polylines, diameter_colours, log_scale
 from .mcap_reader import decode, iter_messages, read_metadata
 from .mcap_writer import RecordingError
+from .point_cloud import cloud_to_arrays
 
-__all__ = ["RerunRecorder", "cloud_to_array", "diameter_colours", "is_viewer_url", "mcap_to_rrd",
-           "web_viewer_url"]
+__all__ = ["CONTACTS", "RerunRecorder", "is_viewer_url", "mcap_to_rrd", "web_viewer_url"]
 
-D_RANGE = (1e-6, 1e-4)  # m, ends of the colour and size scales
 _UI_RADIUS = (1.5, 4.0)  # UI points at the ends of D_RANGE
-_VIRIDIS = np.array(
-    [
-        (68, 1, 84), (71, 44, 122), (59, 81, 139), (44, 113, 142), (33, 144, 141),
-        (39, 173, 129), (92, 200, 99), (170, 220, 50), (253, 231, 37),
-    ],
-    dtype=float,
-)  # fmt: skip
+_HEADWALL_COLOUR = (255, 140, 30)  # orange: apart from viridis, so from the wall impacts
+# Contact events drawn where they happened: event type -> entity under world/.
+CONTACTS = {"wall_impact": "wall_impacts", "headwall": "headwall"}
 _CHAMBER_COLOUR = (160, 160, 170)
 _TRAIL_COLOUR = (170, 175, 230, 90)  # faint: trails show paths without hiding the particles
 _LEGEND_DIAMETERS = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4)  # m
 _LABEL_COLOUR = (128, 128, 140)  # mid grey: readable on the dark native and light web themes
-MAX_TRAILS = 100  # trails recorded (the node's and mcap_to_rrd's): 1.2 MB/s of .rrd at 10 Hz
+RECORDED_TRAILS = 100  # trails recorded (node, run, mcap_to_rrd): 1.2 MB/s of .rrd at 10 Hz
 URL_SCHEMES = ("rerun+http", "rerun+https", "rerun")
 _KINDS = {"bv": "bidirectional vortex chamber", "srm": "solid rocket motor chamber"}
-
-
-def _log_scale(diameters: np.ndarray) -> np.ndarray:
-    """Diameter (m) -> 0..1 on the fixed log10 scale D_RANGE."""
-    lo, hi = np.log10(D_RANGE)
-    d = np.clip(np.asarray(diameters, dtype=float), *D_RANGE)
-    return (np.log10(d) - lo) / (hi - lo)
-
-
-def diameter_colours(diameters: np.ndarray) -> np.ndarray:
-    """RGB (N, 3) uint8 for diameters (m): viridis on log10 D over D_RANGE (1-100 um)."""
-    s = _log_scale(diameters) * (len(_VIRIDIS) - 1)
-    i = np.minimum(s.astype(int), len(_VIRIDIS) - 2)
-    f = (s - i)[:, None]
-    return ((1 - f) * _VIRIDIS[i] + f * _VIRIDIS[i + 1]).round().astype(np.uint8)
 
 
 def _id_colours(ids: np.ndarray) -> np.ndarray:
@@ -89,7 +75,7 @@ def _id_colours(ids: np.ndarray) -> np.ndarray:
 
 def _display_radii(diameters: np.ndarray) -> np.ndarray:
     lo, hi = _UI_RADIUS
-    return rr.Radius.ui_points(lo + (hi - lo) * _log_scale(diameters))
+    return rr.Radius.ui_points(lo + (hi - lo) * log_scale(diameters))
 
 
 def web_viewer_url(port: int) -> str:
@@ -120,20 +106,6 @@ def _legend(stream: rr.RecordingStream, radius: float, length: float) -> None:
                                             show_labels=True), static=True)
 
 
-def _chamber_strips(radius: float, length: float, rings: int = 4, lines: int = 8) -> list:
-    theta = np.linspace(0.0, 2 * np.pi, 73)
-    circle = np.stack([radius * np.cos(theta), radius * np.sin(theta)], axis=1)
-    strips = [
-        np.column_stack([circle, np.full(len(theta), z)])
-        for z in np.linspace(0, length, rings + 1)
-    ]
-    for phi in np.linspace(0.0, 2 * np.pi, lines, endpoint=False):
-        x, y = radius * np.cos(phi), radius * np.sin(phi)
-        strips.append(np.array([[x, y, 0.0], [x, y, length]]))
-    strips.append(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, length]]))  # axis
-    return strips
-
-
 class RerunRecorder:
     """Writes one ``.rrd`` file through its own RecordingStream (never the global one).
 
@@ -148,7 +120,7 @@ class RerunRecorder:
     serves only the viewer's code, not data.
     """
 
-    max_trails = MAX_TRAILS  # trails worth logging per call (a caller may pass fewer)
+    max_trails = RECORDED_TRAILS  # trails worth logging per call (a caller may pass fewer)
 
     def __init__(
         self,
@@ -185,13 +157,17 @@ class RerunRecorder:
         except (RuntimeError, ValueError, OSError) as exc:
             raise RecordingError(self.path or f"web viewer :{serve_web}", str(exc)) from exc
         self._closed = False
-        self._impact_positions = np.empty((0, 3), dtype=np.float32)
-        self._impact_diameters = np.empty(0, dtype=np.float32)
+        self._live = live
+        self._radius, self._length, self._kind = chamber_radius, chamber_length, kind
+        self._contacts = {kind: (np.empty((0, 3), np.float32), np.empty(0, np.float32))
+                          for kind in CONTACTS}
+        self._busy: list[float] = []  # first and last sim_time with a live particle, s
+        self._largest = {"live": 0.0, "contacts": 0.0}  # for the final axis ranges
         self._stream.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._stream.log(
             "chamber",
             rr.LineStrips3D(
-                _chamber_strips(chamber_radius, chamber_length),
+                chamber_polylines(chamber_radius, chamber_length),
                 radii=rr.Radius.ui_points(0.75),
                 colors=_CHAMBER_COLOUR,
                 labels=_KINDS[kind],
@@ -224,6 +200,10 @@ class RerunRecorder:
             raise ValueError(f"colour_by must be 'diameter' or 'id': {colour_by!r}")
         if not self._at(t):
             return
+        if len(ids):
+            self._busy[1:] = [float(t)]
+            if len(self._busy) == 1:
+                self._busy.insert(0, float(t))
         colours = diameter_colours(diameters) if colour_by == "diameter" else _id_colours(ids)
         points = rr.Points3D(positions, radii=_display_radii(diameters), colors=colours)
         if len(ids) == 0:  # an empty chamber: AnyValues refuses an empty batch
@@ -241,64 +221,64 @@ class RerunRecorder:
                                 colors=_TRAIL_COLOUR),
             )
 
-    def log_impacts(self, t: float, positions: np.ndarray, diameters: np.ndarray) -> None:
-        """New wall impacts at time t (s): positions (M, 3) m, diameters (M,) m.
-
-        The entity shows every impact logged so far (it accumulates).
-        """
+    def log_contacts(self, t: float, kind: str, positions: np.ndarray,
+                     diameters: np.ndarray) -> None:
+        """New contacts of ``kind`` (a key of CONTACTS: wall_impact, headwall) at time t (s):
+        positions (M, 3) m, diameters (M,) m. The entity shows every contact so far."""
         if not self._at(t):
             return
-        self._impact_positions = np.concatenate(
-            [self._impact_positions, np.asarray(positions, dtype=np.float32).reshape(-1, 3)]
-        )
-        self._impact_diameters = np.concatenate(
-            [self._impact_diameters, np.asarray(diameters, dtype=np.float32).ravel()]
-        )
-        self._stream.log(
-            "world/wall_impacts",
-            rr.Points3D(
-                self._impact_positions,
-                radii=rr.Radius.ui_points(3.0),
-                colors=diameter_colours(self._impact_diameters),
-            ),
-        )
+        old_positions, old_diameters = self._contacts[kind]
+        positions = np.concatenate(
+            [old_positions, np.asarray(positions, dtype=np.float32).reshape(-1, 3)])
+        diameters = np.concatenate(
+            [old_diameters, np.asarray(diameters, dtype=np.float32).ravel()])
+        self._contacts[kind] = positions, diameters
+        colours = diameter_colours(diameters) if kind == "wall_impact" else _HEADWALL_COLOUR
+        self._stream.log(f"world/{CONTACTS[kind]}",
+                         rr.Points3D(positions, radii=rr.Radius.ui_points(3.0), colors=colours))
 
-    def log_scalars(self, t: float, live: int, impacts: int, confinement_fraction: float) -> None:
-        """Time-series values at time t (s): live count, cumulative wall impacts, and the
-        confinement fraction (share of particles so far that have not hit the wall, 0..1)."""
-        if not self._at(t):
-            return
-        self._stream.log("stats/live", rr.Scalars(float(live)))
-        self._stream.log("stats/impacts", rr.Scalars(float(impacts)))
-        self._stream.log("stats/confinement", rr.Scalars(float(confinement_fraction)))
+    def log_scalars(self, t: float, live: int, tally: Mapping[str, int]) -> None:
+        """Time-series values at time t (s): the live count and, from ``tally`` (particles by
+        event type, as ``engine.confinement.FateTally``), the wall impacts, the headwall
+        contacts and the confinement fraction so far."""
+        if self._at(t):
+            self._log_series(np.array([float(t)]), np.array([float(live)]),
+                             np.array([tally.get("wall_impact", 0)], float),
+                             np.array([tally.get("headwall", 0)], float),
+                             np.array([confinement_fraction(tally)]))
 
-    def log_scalar_series(
-        self,
-        t: np.ndarray,
-        live: np.ndarray,
-        impacts: np.ndarray,
-        confinement_fraction: np.ndarray,
-    ) -> None:
-        """Many rows of :meth:`log_scalars` at once (columns of equal length; t in s)."""
-        if self._closed:
-            return
-        times = [rr.TimeColumn("sim_time", duration=np.asarray(t, dtype=float))]
-        for name, values in (
-            ("live", live),
-            ("impacts", impacts),
-            ("confinement", confinement_fraction),
-        ):
-            self._stream.send_columns(
-                f"stats/{name}",
-                indexes=times,
-                columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
-            )
+    def log_scalar_series(self, t: np.ndarray, live: np.ndarray, impacts: np.ndarray,
+                          headwall: np.ndarray, confinement_fraction: np.ndarray) -> None:
+        """Many rows of :meth:`log_scalars` at once (columns of equal length; t in s; NaN
+        confinement where no fate is known yet)."""
+        if not self._closed:
+            self._log_series(*(np.asarray(c, dtype=float) for c in
+                               (t, live, impacts, headwall, confinement_fraction)))
+
+    def _log_series(self, t: np.ndarray, live: np.ndarray, impacts: np.ndarray,
+                    headwall: np.ndarray, confinement: np.ndarray) -> None:
+        self._largest["live"] = max(self._largest["live"], float(live.max(initial=0.0)))
+        self._largest["contacts"] = max(self._largest["contacts"],
+                                        float(impacts.max(initial=0.0)),
+                                        float(headwall.max(initial=0.0)))
+        known = ~np.isnan(confinement)
+        for name, times, values in (("live", t, live), ("impacts", t, impacts),
+                                    ("headwall", t, headwall),
+                                    ("confinement", t[known], confinement[known])):
+            if len(times):
+                self._stream.send_columns(
+                    f"stats/{name}", indexes=[rr.TimeColumn("sim_time", duration=times)],
+                    columns=rr.Scalars.columns(scalars=values))
 
     def close(self) -> None:
         """Flush everything and disconnect. Idempotent."""
         if self._closed:
             return
         self._closed = True
+        if not self._live and len(self._busy) == 2:
+            self._stream.send_blueprint(_blueprint(
+                self._kind, self._radius, self._length, busy=(self._busy[0], self._busy[1]),
+                largest=self._largest))
         self._stream.flush()
         self._stream.disconnect()
 
@@ -309,15 +289,30 @@ class RerunRecorder:
         self.close()
 
 
-def _blueprint(kind: str, radius: float, length: float, *, live: bool = False) -> rrb.Blueprint:
+def _blueprint(kind: str, radius: float, length: float, *, live: bool = False,
+               busy: tuple[float, float] | None = None,
+               largest: Mapping[str, float] | None = None) -> rrb.Blueprint:
     """The layout (module docstring). The eye looks at the chamber's middle from outside, far
     enough back (1.45 L, slightly above) for the whole length and the legend to fit; ``live``
-    follows the newest data."""
+    follows the newest data; ``busy`` (s, s) is the window to select and loop over,
+    ``largest`` the largest ``live`` and ``contacts`` count, for the axis ranges."""
     distance = 1.45 * max(length, 4 * radius)
     eye = rrb.EyeControls3D(position=(0.8 * distance, -0.6 * distance, 0.7 * length),
                             look_target=(0.0, 0.0, 0.45 * length), eye_up=(0.0, 0.0, 1.0))
-    time_panel = rrb.TimePanel(timeline="sim_time", state="collapsed",
-                               play_state="following" if live else None)
+    window: dict[str, Any] = {}
+    if busy is not None:
+        window = {"time_selection": rr.encodings.AbsoluteTimeRange(
+                      min=rr.encodings.TimeInt(seconds=busy[0]),
+                      max=rr.encodings.TimeInt(seconds=busy[1])),
+                  "loop_mode": "selection", "play_state": "playing"}
+    elif live:
+        window = {"play_state": "following"}
+    time_panel = rrb.TimePanel(timeline="sim_time", state="collapsed", **window)
+
+    def axis(top: float | None) -> rrb.ScalarAxis | None:
+        return None if top is None else rrb.ScalarAxis(range=(0.0, max(1.0, 1.05 * top)))
+
+    big = largest or {}
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(
@@ -325,9 +320,14 @@ def _blueprint(kind: str, radius: float, length: float, *, live: bool = False) -
                 contents=["/world/**", "/chamber/**", "/legend/**"], eye_controls=eye,
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="live particles", origin="/stats/live"),
-                rrb.TimeSeriesView(name="wall impacts", origin="/stats/impacts"),
-                rrb.TimeSeriesView(name="confinement fraction", origin="/stats/confinement"),
+                rrb.TimeSeriesView(name="live particles", origin="/stats/live",
+                                   axis_y=axis(big.get("live"))),
+                rrb.TimeSeriesView(name="wall impacts and headwall contacts",
+                                   contents=["/stats/impacts", "/stats/headwall"],
+                                   axis_y=axis(big.get("contacts"))),
+                rrb.TimeSeriesView(name="confinement fraction (exits among known fates)",
+                                   origin="/stats/confinement",
+                                   axis_y=rrb.ScalarAxis(range=(0.0, 1.05))),
             ),
             column_shares=[3, 1],
         ),
@@ -335,28 +335,6 @@ def _blueprint(kind: str, radius: float, length: float, *, live: bool = False) -
         rrb.SelectionPanel(state="collapsed"),
         time_panel,
     )
-
-
-_POINTFIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
-
-
-def cloud_to_array(msg: Any) -> np.ndarray:
-    """Structured numpy view (one record per point) of a sensor_msgs/PointCloud2."""
-    order = ">" if msg.is_bigendian else "<"
-    dtype = np.dtype(
-        {
-            "names": [f.name for f in msg.fields],
-            "formats": [
-                (order + _POINTFIELD_DTYPES[f.datatype], (f.count,))
-                if f.count > 1
-                else order + _POINTFIELD_DTYPES[f.datatype]
-                for f in msg.fields
-            ],
-            "offsets": [f.offset for f in msg.fields],
-            "itemsize": msg.point_step,
-        }
-    )
-    return np.frombuffer(msg.data, dtype=dtype, count=msg.width * msg.height)
 
 
 def _chamber_from_metadata(mcap_path: str | os.PathLike[str]) -> tuple[float, float, str]:
@@ -371,34 +349,6 @@ def _chamber_from_metadata(mcap_path: str | os.PathLike[str]) -> tuple[float, fl
         ) from exc
 
 
-class _Trails:
-    """Recent positions of up to ``count`` particles, keyed by id."""
-
-    def __init__(self, length: int, count: int) -> None:
-        self.length = length
-        self.count = count
-        self.history: dict[int, deque] = {}
-
-    def update(self, ids: np.ndarray, positions: np.ndarray) -> list[np.ndarray]:
-        order = np.argsort(ids, kind="stable")
-        sorted_ids = ids[order]
-        tracked = np.fromiter(self.history, dtype=ids.dtype, count=len(self.history))
-        where = np.searchsorted(sorted_ids, tracked)
-        alive = where < len(sorted_ids)
-        alive[alive] = sorted_ids[where[alive]] == tracked[alive]
-        for pid in tracked[~alive]:
-            del self.history[int(pid)]
-        need = self.count - len(self.history)
-        if need > 0:
-            fresh = sorted_ids[~np.isin(sorted_ids, tracked[alive])][:need]
-            self.history.update((int(pid), deque(maxlen=self.length)) for pid in fresh)
-        keys = np.fromiter(self.history, dtype=ids.dtype, count=len(self.history))
-        rows = order[np.searchsorted(sorted_ids, keys)]
-        for pid, row in zip(keys, rows, strict=True):
-            self.history[int(pid)].append(positions[row])
-        return [np.array(h) for h in self.history.values() if len(h) > 1]
-
-
 def mcap_to_rrd(
     mcap_path: str | os.PathLike[str],
     rrd_path: str | os.PathLike[str],
@@ -409,25 +359,25 @@ def mcap_to_rrd(
     particles_topic: str = "/particle_sim/particles",
     events_topic: str = "/particle_sim/events",
     trail_length: int = 50,
-    max_trails: int = MAX_TRAILS,
+    max_trails: int = RECORDED_TRAILS,
 ) -> int:
     """Convert a run's MCAP bag into our Rerun view; returns the number of particle frames.
 
     Reads ``particles_topic`` (PointCloud2 with x, y, z, diameter, id; ``sim_time`` = header
-    stamp) and ``events_topic`` (std_msgs/String JSON; ``wall_impact`` events with t, x, y, z,
-    diameter). Chamber radius and length (m) and kind default to the bag's
-    ``particle_sim.parameters`` metadata (``chamber_radius``, ``length_ratio``, ``chamber``).
-    Truncated bags are converted up to their last complete chunk.
+    stamp) and ``events_topic`` (std_msgs/String JSON: ``injected`` counts, fates with t, x,
+    y, z, diameter; the contacts of CONTACTS are drawn). Chamber radius and length (m) and
+    kind default to the bag's ``particle_sim.parameters`` metadata (``chamber_radius``,
+    ``length_ratio``, ``chamber``). Truncated bags are converted up to their last complete
+    chunk.
     """
     if chamber_radius is None or chamber_length is None or kind is None:
         meta_radius, meta_length, meta_kind = _chamber_from_metadata(mcap_path)
         chamber_radius = meta_radius if chamber_radius is None else chamber_radius
         chamber_length = meta_length if chamber_length is None else chamber_length
         kind = meta_kind if kind is None else kind
-    trails = _Trails(trail_length, max_trails)
-    seen_ids = np.empty(0, dtype=np.uint32)
-    rows: list[tuple[float, int, int, float]] = []
-    impacts = 0
+    trails = Trails(trail_length, max_trails)
+    tally = FateTally()
+    rows: list[tuple[float, int, int, int, float]] = []
     t = 0.0
     with RerunRecorder(
         rrd_path, chamber_radius=chamber_radius, chamber_length=chamber_length, kind=kind
@@ -436,24 +386,22 @@ def mcap_to_rrd(
             if topic == particles_topic:
                 msg = decode(type_name, data)
                 t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-                cloud = cloud_to_array(msg)
+                cloud = cloud_to_arrays(msg)
                 positions = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
                 ids = cloud["id"].astype(np.uint32)
                 rec.log_particles(t, positions, cloud["diameter"], ids)
-                rec.log_trails(t, trails.update(ids, positions))
-                seen_ids = np.union1d(seen_ids, ids)
-                rows.append((t, len(ids), impacts, 1.0 - impacts / max(len(seen_ids), 1)))
-            else:
-                event = json.loads(decode(type_name, data).data)
-                if event.get("type") == "wall_impact":
-                    impacts += 1
-                    if "id" in event:
-                        seen_ids = np.union1d(seen_ids, [event["id"]]).astype(np.uint32)
-                    rec.log_impacts(
-                        float(event.get("t", t)),
-                        np.array([[event["x"], event["y"], event["z"]]]),
-                        np.array([event.get("diameter", D_RANGE[0])]),
-                    )
+                trails.update(ids, positions.T)
+                rec.log_trails(t, trails.strips(max_trails))
+                rows.append((t, len(ids), tally["wall_impact"], tally["headwall"],
+                             confinement_fraction(tally)))
+                continue
+            event = json.loads(decode(type_name, data).data)
+            kind_of = event.get("type")
+            tally[kind_of] += event.get("count", 1) if kind_of == "injected" else 1
+            if kind_of in CONTACTS:
+                rec.log_contacts(float(event.get("t", t)), kind_of,
+                                 np.array([[event["x"], event["y"], event["z"]]]),
+                                 np.array([event.get("diameter", D_RANGE[0])]))
         if rows:
             rec.log_scalar_series(*np.array(rows).T)
     return len(rows)

@@ -43,7 +43,7 @@ from ..engine.request import RequestError, parse_request
 from ..engine.simulation import Simulation
 from ..physics.parameters import SPECS, ParameterError, check_value, scenario
 from .mcap_reader import iter_messages, read_metadata
-from .rerun_recorder import cloud_to_array
+from .point_cloud import cloud_to_arrays
 from .schemas import message_definition
 
 __all__ = [
@@ -172,10 +172,10 @@ class _Clock:
         return batches
 
 
-def _compare(report: ResimulationReport, sim: Simulation, cloud: np.ndarray, t: float,
-             tolerance: float) -> None:
+def _compare(report: ResimulationReport, sim: Simulation, cloud: dict[str, np.ndarray],
+             t: float, tolerance: float) -> None:
     ps = sim.particles
-    width = len(cloud)
+    width = len(cloud["id"])
     if width != ps.n:
         report.mismatches.append(FrameMismatch(
             t, f"{width} points recorded, {ps.n} particles live in the re-run"))
@@ -263,7 +263,7 @@ def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> Resimula
         if topic == CLOCK_TOPIC:
             continue
         report.frames += 1
-        _compare(report, sim, cloud_to_array(msg), stamp_ns * 1e-9, tolerance)
+        _compare(report, sim, cloud_to_arrays(msg), stamp_ns * 1e-9, tolerance)
     if report.frames == 0:
         raise ResimulationError(f"no {PARTICLES_TOPIC} messages in the bag")
     return report

@@ -1,140 +1,40 @@
-"""Message conversions of the node: the live PointCloud2, MarkerArrays, and decoding clouds.
+"""Message conversions of the node: MarkerArrays, and validating an `~/inject_cloud` batch.
 
-The hot messages are serialised straight to CDR bytes from numpy (see `cdr`): rclpy publishes
-bytes as a serialized message, and the MCAP recorder stores the same bytes. Nothing here loops
-over points in Python.
+The hot messages are serialised straight to CDR bytes from numpy (`recording.cdr`; the live
+PointCloud2 is `recording.point_cloud`): rclpy publishes bytes as a serialized message, and the
+MCAP recorder stores the same bytes. Nothing here loops over points in Python.
 
 Display choices (markers are for eyes; the cloud carries the physics):
 
 - Particle spheres: one SPHERE_LIST (ns 'particles', id 0), at most `markers.max_particles`
-  sampled evenly over the live set, coloured by diameter on the recording layer's fixed log
-  colour map (1-100 um), drawn `SPHERE_SCALE` of the chamber radius wide (a 25 um particle is
-  invisible at true size in a 0.1 m chamber).
+  sampled evenly over the live set, coloured by diameter on the fixed log colour map of
+  `recording.display` (1-100 um, as in the Rerun recording), drawn `SPHERE_SCALE` of the
+  chamber radius wide (a 25 um particle is invisible at true size in a 0.1 m chamber).
 - Trails: one LINE_LIST (ns 'trails', id 0) of the last `trail_length` positions of at most
-  `MAX_TRAILS` particles (50-point trails of 5000 particles would be 12 MB per message).
+  `display.MAX_TRAILS` particles (50-point trails of 5000 would be 12 MB per message).
 - Wall impacts: one SPHERE_LIST (ns 'wall_impacts', id 0) of the most recent impacts, capped at
   `markers.max_particles`.
-- Chamber: LINE_LIST rings and generators (ns 'chamber', id 0), preceded by a DELETEALL so the
-  latched array also clears a viewer after a reset.
+- Chamber (`~/chamber`, latched): the wireframe of `display.chamber_polylines` as one LINE_LIST
+  (ns 'chamber', id 0), preceded by a DELETEALL so the latched array also clears a viewer after
+  a reset.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ..recording.rerun_recorder import diameter_colours
-from .cdr import CdrWriter
-
-# sensor_msgs/PointField datatypes
-INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
-_NUMPY_TYPES = {INT8: 'i1', UINT8: 'u1', INT16: '<i2', UINT16: '<u2', INT32: '<i4',
-                UINT32: '<u4', FLOAT32: '<f4', FLOAT64: '<f8'}
-
-CLOUD_FIELDS = (('x', FLOAT32), ('y', FLOAT32), ('z', FLOAT32), ('vx', FLOAT32),
-                ('vy', FLOAT32), ('vz', FLOAT32), ('diameter', FLOAT32), ('id', UINT32))
-POINT_STEP = 32
-CLOUD_DTYPE = np.dtype({'names': [name for name, _ in CLOUD_FIELDS],
-                        'formats': [_NUMPY_TYPES[t] for _, t in CLOUD_FIELDS],
-                        'offsets': [4 * i for i in range(len(CLOUD_FIELDS))],
-                        'itemsize': POINT_STEP})
+from ..recording.cdr import CdrWriter
+from ..recording.display import Trails, chamber_polylines, diameter_colours, sample_evenly
+from ..recording.point_cloud import CloudError, cloud_to_arrays
 
 # visualization_msgs/Marker types and actions
 LINE_LIST, SPHERE_LIST = 5, 7
 ADD, DELETEALL = 0, 3
 SPHERE_SCALE = 0.02  # sphere diameter / chamber radius
-MAX_TRAILS = 200
 _IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-MAX_FIELD_NAME = 32  # characters of a PointField name (it is quoted in rejections)
-
-
-class CloudError(ValueError):
-    """A PointCloud2 refused: `field` names what is wrong (a message field or a point field)."""
-
-    def __init__(self, field: str, reason: str) -> None:
-        super().__init__(f'{field}: {reason}')
-        self.field = field
-        self.reason = reason
-
-
-def particle_cloud(state: np.ndarray, diameter: np.ndarray, ids: np.ndarray,
-                   stamp_ns: int, frame_id: str) -> bytes:
-    """CDR bytes of the live PointCloud2: state (6, n) SI, diameter (n,) m, ids (n,) uint32."""
-    n = len(ids)
-    points = np.empty(n, CLOUD_DTYPE)
-    for row, name in enumerate(('x', 'y', 'z', 'vx', 'vy', 'vz')):
-        points[name] = state[row, :n]
-    points['diameter'] = diameter[:n]
-    points['id'] = ids[:n]
-    w = CdrWriter()
-    w.header(stamp_ns, frame_id)
-    w.uint32(1)  # height
-    w.uint32(n)  # width
-    w.uint32(len(CLOUD_FIELDS))
-    for name, datatype in CLOUD_FIELDS:
-        w.string(name)
-        w.uint32(CLOUD_DTYPE.fields[name][1])
-        w.uint8(datatype)
-        w.uint32(1)
-    w.boolean(False)  # is_bigendian
-    w.uint32(POINT_STEP)
-    w.uint32(POINT_STEP * n)  # row_step
-    w.array(points.view(np.uint8), 1)
-    w.boolean(True)  # is_dense: every point is a live, finite particle
-    return w.bytes()
-
-
-def _field_label(name: str, index: int) -> str:
-    """The field's name, or `fields[i]` for a name not fit to quote (empty, long, unprintable)."""
-    if 0 < len(name) <= MAX_FIELD_NAME and name.isprintable():
-        return name
-    return f'fields[{index}]'
-
-
-def cloud_to_arrays(msg) -> dict[str, np.ndarray]:
-    """Point fields of a sensor_msgs/PointCloud2 as 1-D arrays (float64 for floating fields).
-
-    Validates the layout (field types and counts, offsets inside point_step, row_step and the data
-    length, little-endian, names of 1 to `MAX_FIELD_NAME` printable characters) and raises
-    CloudError naming the offending field.
-    """
-    if msg.is_bigendian:
-        raise CloudError('is_bigendian', 'big-endian clouds are not supported')
-    if msg.point_step <= 0:
-        raise CloudError('point_step', 'must be positive')
-    names, formats, offsets = [], [], []
-    for i, f in enumerate(msg.fields):
-        label = _field_label(f.name, i)
-        if label != f.name:
-            raise CloudError(label, f'name must be 1 to {MAX_FIELD_NAME} printable characters')
-        if f.datatype not in _NUMPY_TYPES:
-            raise CloudError(label, f'unknown datatype {f.datatype}')
-        if f.count != 1:
-            raise CloudError(label, f'count {f.count} is not supported (only 1)')
-        size = np.dtype(_NUMPY_TYPES[f.datatype]).itemsize
-        if f.offset + size > msg.point_step:
-            raise CloudError(label, f'offset {f.offset} + {size} bytes exceeds point_step '
-                             f'{msg.point_step}')
-        if f.name in names:
-            raise CloudError(label, 'duplicate field')
-        names.append(f.name)
-        formats.append(_NUMPY_TYPES[f.datatype])
-        offsets.append(f.offset)
-    width, height = msg.width, msg.height
-    if msg.row_step < msg.point_step * width:
-        raise CloudError('row_step', f'{msg.row_step} < point_step * width '
-                         f'({msg.point_step * width})')
-    data = np.frombuffer(msg.data, np.uint8)
-    if len(data) != msg.row_step * height:
-        raise CloudError('data', f'{len(data)} bytes, expected row_step * height '
-                         f'({msg.row_step * height})')
-    dtype = np.dtype({'names': names, 'formats': formats, 'offsets': offsets,
-                      'itemsize': msg.point_step})
-    rows = data.reshape(height, msg.row_step)[:, :msg.point_step * width]
-    points = np.ascontiguousarray(rows).view(dtype).reshape(-1)
-    return {name: points[name].astype(float if points[name].dtype.kind == 'f'
-                                      else points[name].dtype) for name in names}
 
 
 def outside_chamber(x: np.ndarray, y: np.ndarray, z: np.ndarray, radius: float,
@@ -253,13 +153,6 @@ def marker_array(markers: list[MarkerSpec], stamp_ns: int, frame_id: str) -> byt
     return w.bytes()
 
 
-def sample_evenly(n: int, cap: int) -> np.ndarray:
-    """At most `cap` indices spread evenly over range(n)."""
-    if n <= cap:
-        return np.arange(n)
-    return np.arange(cap) * n // cap
-
-
 def _rgba(diameters: np.ndarray) -> np.ndarray:
     rgba = np.ones((len(diameters), 4), np.float32)
     rgba[:, :3] = diameter_colours(diameters) / np.float32(255.0)
@@ -275,20 +168,14 @@ def sphere_list(ns: str, positions: np.ndarray, diameters: np.ndarray, cap: int,
                       colors=_rgba(diameters[idx]))
 
 
-def chamber_outline(radius: float, length: float, rings: int = 4,
-                    generators: int = 8) -> list[MarkerSpec]:
-    """DELETEALL, then the chamber wireframe as a LINE_LIST (rings and generators, m)."""
-    theta = np.linspace(0.0, 2.0 * np.pi, 73)
-    circle = np.column_stack([radius * np.cos(theta), radius * np.sin(theta)])
-    segments = []
-    for z in np.linspace(0.0, length, rings + 1):
-        ring = np.column_stack([circle, np.full(len(theta), z)])
-        segments.append(np.stack([ring[:-1], ring[1:]], axis=1).reshape(-1, 3))
-    phi = np.linspace(0.0, 2.0 * np.pi, generators, endpoint=False)
-    foot = np.column_stack([radius * np.cos(phi), radius * np.sin(phi), np.zeros(generators)])
-    top = foot + np.array([0.0, 0.0, length])
-    segments.append(np.stack([foot, top], axis=1).reshape(-1, 3))
-    lines = np.concatenate(segments)
+def _segments(polyline: np.ndarray) -> np.ndarray:
+    """LINE_LIST endpoints (2 (k - 1), 3) of a polyline (k, 3)."""
+    return np.stack([polyline[:-1], polyline[1:]], axis=1).reshape(-1, 3)
+
+
+def chamber_outline(radius: float, length: float) -> list[MarkerSpec]:
+    """DELETEALL, then the chamber wireframe (m) as one LINE_LIST."""
+    lines = np.concatenate([_segments(p) for p in chamber_polylines(radius, length)])
     width = 0.005 * radius
     return [delete_all(),
             MarkerSpec('chamber', LINE_LIST, lines, (width, 0.0, 0.0), (0.63, 0.63, 0.67, 0.6))]
@@ -298,60 +185,19 @@ def delete_all() -> MarkerSpec:
     return MarkerSpec('', SPHERE_LIST, np.zeros((0, 3)), (1.0, 1.0, 1.0), action=DELETEALL)
 
 
-class Trails:
-    """Ring buffer of the last `length` positions of up to `capacity` particles, keyed by id.
+def trail_marker(trails: Trails, radius: float) -> MarkerSpec:
+    """The trails as one LINE_LIST (ns 'trails'), drawn 0.002 of the chamber radius (m) wide."""
+    return MarkerSpec('trails', LINE_LIST, trails.segments(), (0.002 * radius, 0.0, 0.0),
+                      (0.8, 0.8, 0.8, 0.5))
 
-    `pos` is (length, m, 3) float64 for the m tracked ids; `filled` counts the valid slots of each
-    particle; `head` is the slot written next. Dead particles leave, new ones take free places.
-    """
 
-    def __init__(self, length: int, capacity: int = MAX_TRAILS) -> None:
-        self.length = length
-        self.capacity = capacity
-        self.ids = np.zeros(0, np.uint32)
-        self.filled = np.zeros(0, np.int64)
-        self.pos = np.zeros((length, 0, 3))
-        self.head = 0
+def static_transform(parent_frame: str, frame_id: str) -> Any:
+    """The identity geometry_msgs/TransformStamped parent_frame -> frame_id, stamped 0 (a
+    static transform holds at every time)."""
+    from geometry_msgs.msg import TransformStamped
 
-    def update(self, live_ids: np.ndarray, positions: np.ndarray) -> None:
-        """Append the current positions (3, n) m of the live particles (ids sorted ascending)."""
-        if self.length < 2:
-            return
-        n = len(live_ids)
-        j = np.searchsorted(live_ids, self.ids)
-        alive = (j < n) & (live_ids[np.minimum(j, n - 1)] == self.ids) if n else \
-            np.zeros(len(self.ids), bool)
-        self.ids, self.filled, j = self.ids[alive], self.filled[alive], j[alive]
-        self.pos = self.pos[:, alive]
-        free = self.capacity - len(self.ids)
-        if free > 0 and n > len(self.ids):
-            untracked = np.ones(n, bool)
-            untracked[j] = False
-            new = np.flatnonzero(untracked)
-            new = new[sample_evenly(len(new), free)]
-            self.ids = np.concatenate([self.ids, live_ids[new]])
-            self.filled = np.concatenate([self.filled, np.zeros(len(new), np.int64)])
-            self.pos = np.concatenate([self.pos, np.zeros((self.length, len(new), 3))], axis=1)
-            j = np.concatenate([j, new])
-        self.pos[self.head] = positions[:, j].T
-        self.filled = np.minimum(self.filled + 1, self.length)
-        self.head = (self.head + 1) % self.length
-
-    def segments(self) -> np.ndarray:
-        """(2 s, 3) LINE_LIST endpoints joining consecutive stored positions, m."""
-        ages = np.arange(1, self.length)
-        newer = (self.head - ages) % self.length
-        older = (self.head - ages - 1) % self.length
-        valid = self.filled[None, :] > ages[:, None]
-        return np.stack([self.pos[older][valid], self.pos[newer][valid]], axis=1).reshape(-1, 3)
-
-    def strips(self, limit: int) -> list[np.ndarray]:
-        """Polylines (k, 3) m, oldest point first, of at most `limit` of the tracked particles
-        (those with two points or more)."""
-        order = (self.head - 1 - np.arange(self.length)[::-1]) % self.length
-        pos = self.pos[order]
-        return [pos[self.length - f:, i] for i, f in enumerate(self.filled[:limit]) if f > 1]
-
-    def marker(self, radius: float) -> MarkerSpec:
-        return MarkerSpec('trails', LINE_LIST, self.segments(), (0.002 * radius, 0.0, 0.0),
-                          (0.8, 0.8, 0.8, 0.5))
+    t = TransformStamped()
+    t.header.frame_id = parent_frame
+    t.child_frame_id = frame_id
+    t.transform.rotation.w = 1.0
+    return t

@@ -1,11 +1,15 @@
 """ROS parameters of the node, declared once from `physics.parameters.PARAMETERS`.
 
 Every leaf of the SPEC §4 tree is a ROS parameter with the same dotted name (`gas.density`),
-typed by its default, with a descriptor giving the description, unit and range. Values given at
-start (params file, `-p`) are validated as a whole (`physics.parameters.scenario`); later changes
-go through `check_changes`, which refuses non-runtime parameters ("cannot change at run time:
-restart the node") and bad values, with the reason naming the parameter. rclpy itself refuses
-out-of-range numbers and wrong types (an int for a double) before our callback runs.
+typed by its default, with a descriptor giving the description, unit and range; those that
+cannot change while the node runs (geometry, gas, frames, recording) are `read_only`, so
+`ros2 param describe` says so and rclpy refuses a change ("Trying to set a read-only
+parameter"). Values are checked by `physics.parameters.check_value` (each parameter's one
+check) and, at start, as a whole (`Scenario`); later changes go through `check_changes`, which
+also refuses non-runtime parameters should one arrive ("cannot change at run time: restart the
+node"). rclpy itself refuses out-of-range numbers and wrong types (an int for a double) before
+our callback runs: give doubles as `1.0e-6`, not `1e-6` (YAML 1.1, which the ros2 CLI parses
+with, reads `1e-6` as a string).
 """
 
 from __future__ import annotations
@@ -35,8 +39,8 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
         text += f' [{spec.unit}]'
     if spec.choices:
         text += f' (one of: {", ".join(spec.choices)})'
-    text += '; may change at run time' if spec.runtime else '; fixed at start'
-    d = ParameterDescriptor(name=spec.name, description=text)
+    text += '; may change at run time' if spec.runtime else '; read only: fixed at start'
+    d = ParameterDescriptor(name=spec.name, description=text, read_only=not spec.runtime)
     default = spec.default
     if spec.low is not None and spec.high is not None and not isinstance(default, bool):
         if isinstance(default, int):
@@ -47,6 +51,23 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
         else:  # a list of doubles: the range applies to each element (checked by check_value)
             d.additional_constraints = f'each element in [{spec.low}, {spec.high}]'
     return d
+
+
+def usage() -> str:
+    """`particle_sim_node --help`: how to start the node, and every parameter."""
+    lines = ['usage: particle_sim_node [-h] [--ros-args [--params-file FILE] [-p NAME:=VALUE]...]',
+             '', 'The particle_sim node (SPEC §4): an analytic rocket-chamber flow and a particle',
+             'tracer; injection requests on ~/inject, ~/inject_cloud and /clicked_point; the',
+             'particles on ~/particles and ~/markers, the outline on ~/chamber, events on',
+             '~/events; services ~/reset, ~/clear, ~/pause.', '',
+             'example: particle_sim_node --ros-args --params-file msg_configs/bv_reference.yaml'
+             ' -p real_time_factor:=0.05', '', 'parameters (default; * = may change at run '
+             'time):']
+    for spec in PARAMETERS:
+        unit = f' [{spec.unit}]' if spec.unit else ''
+        lines.append(f'  {spec.name} = {spec.default!r}{" *" if spec.runtime else ""}: '
+                     f'{spec.description}{unit}')
+    return '\n'.join(lines)
 
 
 def plain(value: Any) -> Any:

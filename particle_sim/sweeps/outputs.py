@@ -24,6 +24,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..engine.confinement import confinement_fraction
 from ..engine.events import EVENT_TYPES
 
 EVENT_FIELDS = (('type', pa.string()), ('id', pa.int64()), ('t', pa.float64()),
@@ -108,13 +109,11 @@ def write_csv(path: Path, header: list[str], rows: list[list]) -> None:
 
 def write_summary(path: Path, grid: list[str], points: list[tuple[dict, dict[str, int]]]
                   ) -> None:
-    """summary.csv: per point its grid values, counts and confinement (1 - wall / injected)."""
-    rows = []
-    for values, counts in points:
-        injected = counts['injected']
-        confinement = 1.0 - counts['wall_impact'] / injected if injected else 1.0
-        rows.append([cell(values[k]) for k in grid] + [counts[k] for k in SUMMARY_COUNTS]
-                    + [confinement])
+    """summary.csv: per point its grid values, counts and `confinement`, the confinement
+    fraction (`engine.confinement`: exits among the particles whose fate is known; an empty
+    cell while none is known)."""
+    rows = [[cell(values[k]) for k in grid] + [counts[k] for k in SUMMARY_COUNTS]
+            + [confinement_fraction(counts)] for values, counts in points]
     write_csv(path, [*grid, *SUMMARY_COUNTS, 'confinement'], rows)
 
 

@@ -1,0 +1,103 @@
+"""Tick pacing of the node (no ROS): how far the engine advances per tick, and what the ticks
+achieved (tick times, intervals, steps, the real-time factor over the last RTF_WINDOW s).
+
+A tick advances the engine by real_time_factor / publish_rate over 2^k simulated seconds: k grows
+by one after an advance that took more than ENGINE_BUDGET of the tick period (unless its
+particles took fewer than MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips
+periods) and shrinks by one after one that took less than a third of it, so the tick stays
+bounded and the achieved real-time factor in /diagnostics falls instead. (Powers of two, so a
+re-simulation recovers the exact step from the recorded stamps.)
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+
+from ..engine.events import EventBatch
+from ..engine.simulation import Simulation
+
+REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
+ENGINE_BUDGET = 0.5  # fraction of the tick period the engine may take to advance
+MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 2^this
+# Tracer steps per particle in an advance below which a shorter advance saves nothing: every
+# particle takes at least one step to reach the tick's time (bench/soak.py: at ~15 000 live
+# particles one step each filled the budget, and shortening the advance drove the achieved
+# real-time factor to 1e-9 without making the tick any shorter).
+MIN_STEPS_TO_DIVIDE = 1.5
+TICK_WINDOW = 300  # ticks in the tick-time percentiles
+RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
+
+
+class TickPacer:
+    """Paces `sim` at `publish_rate` Hz and `real_time_factor` (read from its scenario)."""
+
+    def __init__(self, sim: Simulation) -> None:
+        self.sim = sim
+        self.division = 0  # a tick advances the nominal step over 2^this
+        self.tick_ms: deque[float] = deque(maxlen=TICK_WINDOW)
+        self.interval_ms: deque[float] = deque(maxlen=TICK_WINDOW)
+        self.steps: deque[tuple[int, int]] = deque(maxlen=TICK_WINDOW)  # accepted, rejected
+        self._progress: deque[tuple[float, float]] = deque()  # (wall s, simulation s)
+        self._last_start = 0.0
+
+    @property
+    def rate(self) -> float:
+        return self.sim.scenario['publish_rate']
+
+    def start(self) -> float:
+        """A tick begins: returns the perf_counter deadline for applying requests."""
+        now = time.perf_counter()
+        if self._last_start:
+            self.interval_ms.append(1e3 * (now - self._last_start))
+        self._last_start = now
+        return now + REQUEST_BUDGET / self.rate
+
+    def advance(self) -> EventBatch:
+        """Advance the engine by this tick's step (module docstring); its events."""
+        sim = self.sim
+        dt = sim.scenario['real_time_factor'] / self.rate / 2**self.division
+        before, live = (sim.accepted_steps, sim.rejected_steps), sim.particles.n
+        start = time.perf_counter()
+        batch = sim.advance(dt)
+        used = (time.perf_counter() - start) * self.rate  # fraction of the period
+        taken = sim.accepted_steps + sim.rejected_steps - sum(before)
+        if (used > ENGINE_BUDGET and self.division < MAX_TICK_DIVISION
+                and taken > MIN_STEPS_TO_DIVIDE * live):
+            self.division += 1
+        elif used < ENGINE_BUDGET / 3 and self.division > 0:
+            self.division -= 1
+        self.steps.append((sim.accepted_steps - before[0], sim.rejected_steps - before[1]))
+        return batch
+
+    def end(self, wall: float) -> None:
+        """A tick ends at `wall` (monotonic s): its time and the progress of simulated time."""
+        self._progress.append((wall, self.sim.t))
+        while wall - self._progress[0][0] > RTF_WINDOW:
+            self._progress.popleft()
+        self.tick_ms.append(1e3 * (time.perf_counter() - self._last_start))
+
+    def forget_progress(self) -> None:
+        """After a pause, a reset or a change of rate: the achieved factor starts again."""
+        self._progress.clear()
+
+    def achieved_rtf(self, paused: bool) -> float:
+        """Simulated s per wall s over the last RTF_WINDOW s (0 while paused)."""
+        if paused or len(self._progress) < 2:
+            return 0.0
+        (w0, t0), (w1, t1) = self._progress[0], self._progress[-1]
+        return (t1 - t0) / (w1 - w0) if w1 > w0 else 0.0
+
+    def figures(self) -> dict[str, float]:
+        """Tick time percentiles, intervals and steps per tick, for /diagnostics."""
+        ticks = np.array(self.tick_ms) if self.tick_ms else np.zeros(1)
+        p50, p99 = np.percentile(ticks, [50, 99])
+        steps = np.array(self.steps) if self.steps else np.zeros((1, 2))
+        intervals = np.array(self.interval_ms) if self.interval_ms else np.zeros(1)
+        return {'tick_ms_p50': p50, 'tick_ms_p99': p99,
+                'tick_interval_ms_p99': np.percentile(intervals, 99),
+                'tick_interval_ms_max': intervals.max(), 'tick_period_ms': 1e3 / self.rate,
+                'steps_per_tick': steps[:, 0].mean(),
+                'rejected_steps_per_tick': steps[:, 1].mean()}
