@@ -96,6 +96,32 @@ def test_recorded_clouds_hold_the_live_particles(tmp_path, request_file):
     assert widths == sorted(widths, reverse=True)
 
 
+def test_bag_shorthand_is_the_record_parameter(tmp_path, request_file):
+    """`--bag DIR` is `--set record.bag=DIR`: the same directory, the same messages; with
+    record.mcap set too, either way, the run is refused naming record.bag."""
+    from rosbags.highlevel import AnyReader
+
+    def messages(bag: Path) -> list[tuple[str, int, bytes]]:
+        with AnyReader([bag]) as reader:
+            return [(c.topic, t, raw) for c, t, raw in reader.messages()]
+
+    common = ('run', '--params', BV, '--request', request_file, '--duration', '0.005',
+              '--every', '0.0005', '--set', 'record.max_bag_size=4000')
+    flag = particle_sim(*common, '--bag', 'by_flag', cwd=tmp_path)
+    param = particle_sim(*common, '--set', 'record.bag=by_param', cwd=tmp_path)
+    assert flag.returncode == 0 == param.returncode, flag.stderr + param.stderr
+    assert 'bag: by_flag' in flag.stdout and 'bag: by_param' in param.stdout
+    files = {name: sorted(p.name.replace(name, 'X') for p in (tmp_path / name).iterdir())
+             for name in ('by_flag', 'by_param')}
+    assert files['by_flag'] == files['by_param'] and len(files['by_flag']) > 2  # split
+    by_flag, by_param = messages(tmp_path / 'by_flag'), messages(tmp_path / 'by_param')
+    assert by_flag == by_param and {'/particle_sim/particles', '/particle_sim/events',
+                                    '/particle_sim/inject', '/clock'} == {m[0] for m in by_flag}
+    for both in (('--bag', 'b2', '--mcap', 'r.mcap'), ('--bag', 'b3', '--set', 'record.mcap=m')):
+        refused = particle_sim(*common, *both, cwd=tmp_path)
+        assert refused.returncode == 2 and 'record.bag: record.mcap is set too' in refused.stderr
+
+
 def test_thesis_scenario_reproduces_fig_5_4_from_r_0_1(tmp_path):
     """msg_configs/bv_thesis.yaml (SRM gas, drag only, wall at r/a = 0.99): from r/a = 0.1 the
     1 and 25 um particles stay in the inner vortex and exit, the 50 um one hits the wall next to

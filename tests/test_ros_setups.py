@@ -75,9 +75,10 @@ def test_the_rviz_config_shows_the_node_topics_in_the_chamber_frame(share):
     assert len(cloud) == 1 and cloud[0]['Topic']['Value'] == '/particle_sim/particles'
     assert cloud[0]['Color Transformer'] == 'Intensity' and cloud[0]['Channel Name'] == 'diameter'
     markers = [d for d in displays.values() if d['Class'] == 'rviz_default_plugins/MarkerArray']
-    assert {d['Topic']['Value'] for d in markers} == {'/particle_sim/markers'}
-    # the latched outline needs a transient-local subscription, the live markers a volatile one
-    assert {d['Topic']['Durability Policy'] for d in markers} == {'Transient Local', 'Volatile'}
+    # the latched outline on its own topic with a transient-local subscription, the live
+    # markers volatile: each topic one durability
+    assert {(d['Topic']['Value'], d['Topic']['Durability Policy']) for d in markers} == {
+        ('/particle_sim/chamber', 'Transient Local'), ('/particle_sim/markers', 'Volatile')}
     tools = {t['Class']: t for t in manager['Tools']}
     assert tools['rviz_default_plugins/PublishPoint']['Topic']['Value'] == '/clicked_point'
 
@@ -87,7 +88,7 @@ def test_the_foxglove_layout_names_the_recorded_topics(share):
     panels = layout['configById']
     topics = panels['3D!particles']['topics']
     assert topics['/particle_sim/particles']['colorField'] == 'diameter'
-    assert '/particle_sim/markers' in topics
+    assert {'/particle_sim/markers', '/particle_sim/chamber'} <= set(topics)
     assert panels['RawMessages!events']['topicPath'] == '/particle_sim/events'
 
     def leaves(node):
