@@ -85,9 +85,9 @@ def test_a_file_opens_on_the_window_with_particles(tmp_path: Path) -> None:
             rec.log_scalars(0.01 * k, n, {"injected": 3, "wall_impact": min(k, 4), "exit": 1})
     printed = subprocess.run([RERUN, "rrd", "print", "-vvv", str(path)], capture_output=True,
                              text=True).stdout
-    panel = printed[printed.rindex("TimePanelBlueprint"):]
-    assert "20000000" in panel and "60000000" in panel  # 0.02 s .. 0.06 s, in ns
-    assert "LoopMode" in printed or "loop_mode" in printed
+    assert "TimePanelBlueprint:time_selection" in printed
+    assert "{min: 20000000, max: 60000000}" in printed  # 0.02 s .. 0.06 s, in ns
+    assert "TimePanelBlueprint:loop_mode" in printed
     assert "[0.0, 1.05]" in printed  # the fraction's axis
     assert "[0.0, 4.2]" in printed  # 1.05 x the largest contact count
 

@@ -35,6 +35,7 @@ viewer or ``rerun --serve-grpc`` server (watch live); ``serve_web`` serves the w
 from __future__ import annotations
 
 import json
+import math
 import os
 import urllib.parse
 import uuid
@@ -55,6 +56,14 @@ __all__ = ["CONTACTS", "RerunRecorder", "is_viewer_url", "mcap_to_rrd", "web_vie
 
 _UI_RADIUS = (1.5, 4.0)  # UI points at the ends of D_RANGE
 _HEADWALL_COLOUR = (255, 140, 30)  # orange: apart from viridis, so from the wall impacts
+# A file gathers rows into chunks of up to 2 s or 16 MiB: the node logs a frame every tick, and
+# the default (0.2 s, 2 MiB) made ~1 100 chunks of a 40 s demo, which the viewer was still
+# indexing when it drew its first frames (an empty chamber; compacted, the same data showed).
+FILE_BATCHING = rr.ChunkBatcherConfig(flush_tick=2.0, flush_num_bytes=16 << 20)
+# The series: entity under stats/, legend name, line colour
+_SERIES = (("live", "live", (90, 200, 160)), ("impacts", "wall impacts", (120, 160, 255)),
+           ("headwall", "headwall contacts", _HEADWALL_COLOUR),
+           ("confinement", "confinement", (230, 230, 120)))
 # Contact events drawn where they happened: event type -> entity under world/.
 CONTACTS = {"wall_impact": "wall_impacts", "headwall": "headwall"}
 _CHAMBER_COLOUR = (160, 160, 170)
@@ -135,10 +144,12 @@ class RerunRecorder:
         if kind not in _KINDS:
             raise ValueError(f"kind must be one of {sorted(_KINDS)}: {kind!r}")
         self.path = os.fspath(path)
-        self._stream = rr.RecordingStream(
-            application_id="particle_sim", recording_id=recording_id or str(uuid.uuid4())
-        )
         is_file = bool(self.path) and not is_viewer_url(self.path)
+        live = bool(serve_web) or not is_file  # a viewer watches: follow the newest data
+        self._stream = rr.RecordingStream(
+            application_id="particle_sim", recording_id=recording_id or str(uuid.uuid4()),
+            batcher_config=None if live else FILE_BATCHING,
+        )
         sinks: list[Any] = []
         if is_file:
             sinks.append(rr.FileSink(self.path))
@@ -148,7 +159,6 @@ class RerunRecorder:
             sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=serve_web + 1))
         if not sinks:
             raise ValueError("RerunRecorder: neither a path nor serve_web given")
-        live = bool(serve_web) or not is_file  # a viewer watches: follow the newest data
         blueprint = _blueprint(kind, chamber_radius, chamber_length, live=live)
         try:
             self._stream.set_sinks(*sinks, default_blueprint=blueprint)
@@ -176,6 +186,9 @@ class RerunRecorder:
             static=True,
         )
         _legend(self._stream, chamber_radius, chamber_length)
+        for name, label, colour in _SERIES:
+            self._stream.log(f"stats/{name}", rr.SeriesLines(colors=colour, names=label),
+                             static=True)
 
     def _at(self, t: float) -> bool:
         """Set ``sim_time`` = t (s) on this stream; False once closed."""
@@ -240,27 +253,29 @@ class RerunRecorder:
     def log_scalars(self, t: float, live: int, tally: Mapping[str, int]) -> None:
         """Time-series values at time t (s): the live count and, from ``tally`` (particles by
         event type, as ``engine.confinement.FateTally``), the wall impacts, the headwall
-        contacts and the confinement fraction so far."""
-        if self._at(t):
-            self._log_series(np.array([float(t)]), np.array([float(live)]),
-                             np.array([tally.get("wall_impact", 0)], float),
-                             np.array([tally.get("headwall", 0)], float),
-                             np.array([confinement_fraction(tally)]))
+        contacts and the confinement fraction so far (not logged while none is known). Rows
+        logged one by one are batched into chunks by the stream."""
+        if not self._at(t):
+            return
+        row = {"live": float(live), "impacts": float(tally.get("wall_impact", 0)),
+               "headwall": float(tally.get("headwall", 0)),
+               "confinement": confinement_fraction(tally)}
+        self._track_largest(row["live"], max(row["impacts"], row["headwall"]))
+        for name, value in row.items():
+            if not math.isnan(value):
+                self._stream.log(f"stats/{name}", rr.Scalars(value))
 
     def log_scalar_series(self, t: np.ndarray, live: np.ndarray, impacts: np.ndarray,
                           headwall: np.ndarray, confinement_fraction: np.ndarray) -> None:
         """Many rows of :meth:`log_scalars` at once (columns of equal length; t in s; NaN
         confinement where no fate is known yet)."""
-        if not self._closed:
-            self._log_series(*(np.asarray(c, dtype=float) for c in
-                               (t, live, impacts, headwall, confinement_fraction)))
-
-    def _log_series(self, t: np.ndarray, live: np.ndarray, impacts: np.ndarray,
-                    headwall: np.ndarray, confinement: np.ndarray) -> None:
-        self._largest["live"] = max(self._largest["live"], float(live.max(initial=0.0)))
-        self._largest["contacts"] = max(self._largest["contacts"],
-                                        float(impacts.max(initial=0.0)),
-                                        float(headwall.max(initial=0.0)))
+        if self._closed:
+            return
+        t, live, impacts, headwall, confinement = (
+            np.asarray(c, dtype=float) for c in (t, live, impacts, headwall,
+                                                 confinement_fraction))
+        self._track_largest(float(live.max(initial=0.0)),
+                            float(max(impacts.max(initial=0.0), headwall.max(initial=0.0))))
         known = ~np.isnan(confinement)
         for name, times, values in (("live", t, live), ("impacts", t, impacts),
                                     ("headwall", t, headwall),
@@ -269,6 +284,10 @@ class RerunRecorder:
                 self._stream.send_columns(
                     f"stats/{name}", indexes=[rr.TimeColumn("sim_time", duration=times)],
                     columns=rr.Scalars.columns(scalars=values))
+
+    def _track_largest(self, live: float, contacts: float) -> None:
+        self._largest["live"] = max(self._largest["live"], live)
+        self._largest["contacts"] = max(self._largest["contacts"], contacts)
 
     def close(self) -> None:
         """Flush everything and disconnect. Idempotent."""
