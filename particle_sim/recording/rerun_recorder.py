@@ -56,10 +56,11 @@ __all__ = ["CONTACTS", "RerunRecorder", "is_viewer_url", "mcap_to_rrd", "web_vie
 
 _UI_RADIUS = (1.5, 4.0)  # UI points at the ends of D_RANGE
 _HEADWALL_COLOUR = (255, 140, 30)  # orange: apart from viridis, so from the wall impacts
-# A file gathers rows into chunks of up to 2 s or 16 MiB: the node logs a frame every tick, and
-# the default (0.2 s, 2 MiB) made ~1 100 chunks of a 40 s demo, which the viewer was still
-# indexing when it drew its first frames (an empty chamber; compacted, the same data showed).
-FILE_BATCHING = rr.ChunkBatcherConfig(flush_tick=2.0, flush_num_bytes=16 << 20)
+# A file gathers rows into chunks of up to 2 s of wall time or 2 MiB: the node logs a frame every
+# tick, and the default flush (every 0.2 s) made ~1 100 chunks of a 40 s demo, which the viewer
+# was still indexing when it drew its first frames (an empty chamber; compacted, the same data
+# showed). Larger chunks (16 MiB) made a converted bag load as slowly.
+FILE_BATCHING = rr.ChunkBatcherConfig(flush_tick=2.0, flush_num_bytes=2 << 20)
 # The series: entity under stats/, legend name, line colour
 _SERIES = (("live", "live", (90, 200, 160)), ("impacts", "wall impacts", (120, 160, 255)),
            ("headwall", "headwall contacts", _HEADWALL_COLOUR),
@@ -70,7 +71,7 @@ _CHAMBER_COLOUR = (160, 160, 170)
 _TRAIL_COLOUR = (170, 175, 230, 90)  # faint: trails show paths without hiding the particles
 _LEGEND_DIAMETERS = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4)  # m
 _LABEL_COLOUR = (128, 128, 140)  # mid grey: readable on the dark native and light web themes
-RECORDED_TRAILS = 100  # trails recorded (node, run, mcap_to_rrd): 1.2 MB/s of .rrd at 10 Hz
+RECORDED_TRAILS = 100  # trails recorded (node, run, mcap_to_rrd): ~1.2 MB of .rrd per 10 frames
 URL_SCHEMES = ("rerun+http", "rerun+https", "rerun")
 _KINDS = {"bv": "bidirectional vortex chamber", "srm": "solid rocket motor chamber"}
 
