@@ -97,6 +97,21 @@ def test_session_thins_the_recorded_cloud_on_its_clock(tmp_path) -> None:
     assert recorded.count('/particle_sim/particles') == 10 and recorded.count('/clock') == 30
 
 
+def test_session_takes_a_cloud_rate_changed_at_run_time(tmp_path) -> None:
+    clock = [0]
+    params = resolve({'record.mcap': str(tmp_path / 'run.mcap'), 'record.cloud_rate': 1.0})
+    session, _ = _session(params, clock=lambda: clock[0])
+    for k in range(60):  # 30 frames a second for two seconds; 5 Hz from the second second
+        if k == 30:
+            session.update({'record.cloud_rate': 5.0})
+        clock[0] = int(k * 1e9 / 30)
+        session.frame(k / 3000, np.zeros((6, 0)), np.zeros(0), np.zeros(0, np.uint32))
+    session.close()
+    recorded = [m.log_time_ns for m in iter_messages(tmp_path / 'run.mcap')
+                if m.topic == '/particle_sim/particles']
+    assert sum(t < 1e9 for t in recorded) == 1 and sum(t >= 1e9 for t in recorded) == 5
+
+
 def test_session_refuses_mcap_and_bag_together(tmp_path) -> None:
     params = resolve({'record.mcap': str(tmp_path / 'a.mcap'), 'record.bag': str(tmp_path / 'b')})
     with pytest.raises(ParameterError, match='record.bag: record.mcap is set too'):

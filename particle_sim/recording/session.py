@@ -240,6 +240,12 @@ class RecordingSession:
                 self.rrd.log_trails(t, self._trails.strips(self.rrd.max_trails))
         self._report_notices(t)
 
+    def update(self, changes: Mapping[str, Any]) -> None:
+        """Parameters changed at run time (`record.cloud_rate`, `trail_length`)."""
+        self.params = {**self.params, **changes}
+        if 'trail_length' in changes and self._trails is not None:
+            self._trails = Trails(changes['trail_length'], self._trails.capacity)
+
     def reset(self) -> None:
         """Forget the tally and the trails (the node's ~/reset)."""
         self.tally.clear()

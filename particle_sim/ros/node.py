@@ -274,6 +274,7 @@ class ParticleSimNode(Node):
         if not changes:
             return
         self.sim.update(changes)
+        self.session.update(changes)
         self.session.event({'type': 'parameters', 't': self.sim.t, 'changes': changes})
         if 'publish_rate' in changes:
             self.destroy_timer(self._timer)
