@@ -21,6 +21,7 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>  <!-- /tf_static; the PyPI wheels have none: then no transform -->
   <!-- optional at run time: `ros2 launch particle_sim particle_sim.launch.py [rviz:=true]` -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -26,7 +26,7 @@ PYTHON_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'numba': 'pyt
                'pyarrow': 'python3-pyarrow-pip'}
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'ament_index_python', 'rosidl_runtime_py', 'std_msgs',
                'std_srvs', 'sensor_msgs', 'geometry_msgs', 'visualization_msgs',
-               'diagnostic_msgs', 'rosgraph_msgs'}
+               'diagnostic_msgs', 'rosgraph_msgs', 'tf2_msgs'}
 
 
 @pytest.fixture(scope='module')
