@@ -52,8 +52,8 @@ def _rerun_series(path: Path) -> float:
     """The last value of /stats/confinement on the sim_time timeline of a .rrd."""
     rows = []
     for chunk in rerun.chunk.RrdReader(path).stream():
-        if chunk.entity_path == '/stats/confinement':
-            batch = chunk.to_record_batch()
+        if chunk.entity_path == '/stats/confinement' and not chunk.is_static:
+            batch = chunk.to_record_batch()  # (the static chunk holds the series' style)
             names = batch.schema.names
             times = batch.column(names.index('sim_time')).cast(pa.int64()).to_pylist()
             values = batch.column(next(n for n in names if 'scalars' in n.lower())).to_pylist()
