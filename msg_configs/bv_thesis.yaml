@@ -33,7 +33,17 @@ particle_sim:
       saffman: false
       gravity: false
     gravity: [0.0, 0.0, -9.81]
-    wall_contact: center
+    walls:                      # what each wall does to a particle (README, "Walls")
+      contact: centre           # centre | surface (older name: wall_contact: center | surface)
+      max_rebounds: 100
+      side:
+        model: stick            # stick | rebound | escape
+        restitution: 1.0        # e: normal velocity reversed and scaled by e (rebound)
+        friction: 0.0           # mu: tangential velocity scaled by 1 - mu (rebound)
+      headwall:
+        model: stick
+        restitution: 1.0        # e: normal velocity reversed and scaled by e (rebound)
+        friction: 0.0           # mu: tangential velocity scaled by 1 - mu (rebound)
     wall_radius_ratio: 0.99
     max_step: 1.0e-4
     tolerance: 1.0e-8

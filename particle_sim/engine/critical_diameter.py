@@ -1,6 +1,8 @@
 """The critical diameter: the smallest particle that reaches the wall, by bisection in D.
 
-"Reaching the wall" is the engine's wall_impact event (at r = wall_radius_ratio a). A `Start`
+"Reaching the wall" is the particle's first contact with the side wall (at r = wall_radius_ratio
+a, or D/2 inside it with `walls.contact: surface`): its wall_impact event, or a rebound there
+when the side wall rebounds (`walls.side.model`). A `Start`
 is everything of a particle but its size: position, velocity and density. Particles are
 independent (one-way coupling, each on its own error-controlled steps), so many (start, D) pairs
 advanced in one Simulation get the fates each would have alone: one call evaluates a batch.
@@ -54,7 +56,7 @@ def reaches_wall(sc: Scenario, starts: Sequence[Start], diameters: Sequence[floa
                             np.asarray(diameters, float), np.array([s.density for s in starts]))
     hit = set()
     for batch in sim.run(end, end, until_done=True):
-        hit.update(int(i) for i in batch.ids[batch.kind == WALL])
+        hit.update(int(i) for i in batch.ids[batch.contact & (batch.boundary == WALL)])
     return np.array([int(i) in hit for i in ids], bool)
 
 

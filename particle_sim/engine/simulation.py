@@ -11,9 +11,10 @@ from ..flows.axisymmetric import AxisymmetricFlow
 from ..flows.bidirectional_vortex import BidirectionalVortex
 from ..flows.solid_rocket_motor import SolidRocketMotor
 from ..physics.forces import force_constants
-from ..physics.parameters import Scenario, check_value
-from . import stepper
-from .events import EventBatch
+from ..physics.parameters import Scenario, check_value, reconcile_contact
+from . import stepper, walls
+from .events import NO_OUTCOME, EventBatch
+from .hot_spots import HotSpotMap
 from .injection import sample_request
 from .particles import ParticleSet
 from .profile_table import tabulate
@@ -50,6 +51,7 @@ class Simulation:
         self.accepted_steps = 0  # tracer steps of every particle so far
         self.rejected_steps = 0
         self._configure()
+        self.hot_spots = HotSpotMap.for_scenario(sc)
 
     def _configure(self) -> None:
         sc = self.scenario
@@ -63,12 +65,13 @@ class Simulation:
         g[stepper.RADIUS] = sc.radius
         g[stepper.VELOCITY] = sc.velocity_scale
         g[stepper.LENGTH] = sc.length
-        g[stepper.SURFACE_CONTACT] = float(p['wall_contact'] == 'surface')
+        g[stepper.SURFACE_CONTACT] = float(p['walls.contact'] == 'surface')
         g[stepper.WALL_RADIUS] = p['wall_radius_ratio'] * sc.radius
         g[stepper.MAX_STEP] = p['max_step']
         g[stepper.STEP_FRACTION] = p['step_fraction']
         g[stepper.TOLERANCE] = p['tolerance']
         self._g = g
+        self._walls = walls.wall_settings(sc)
         self.particles.max_particles = p['max_particles']
 
     def update(self, changes: dict[str, Any]) -> None:
@@ -76,7 +79,7 @@ class Simulation:
         params = dict(self.scenario.params)
         for name, value in changes.items():
             params[name] = check_value(name, value)
-        sc = Scenario(params)
+        sc = Scenario(reconcile_contact(params, changes))
         _ = sc.gas_density
         self.scenario = sc
         self._configure()
@@ -149,14 +152,21 @@ class Simulation:
             return EventBatch.empty(sc.radius, sc.length)
         idx = np.flatnonzero(done)
         idx = idx[np.argsort(event_t[idx], kind='stable')]
+        kind = status[idx]
+        outcome = np.full(len(idx), NO_OUTCOME, np.int8)
+        for code, wall in ((stepper.WALL, 'side'), (stepper.HEADWALL, 'headwall')):
+            outcome[kind == code] = walls.WALL_MODELS.index(sc[f'walls.{wall}.model'])
         batch = EventBatch(
-            kind=status[idx], ids=ps.ids[idx].copy(), t=self.t + event_t[idx],
+            kind=kind, ids=ps.ids[idx].copy(), t=self.t + event_t[idx],
             state=event_state[:, idx].T.copy(), diameter=ps.diameter[idx].copy(),
             density=ps.density[idx].copy(),
             label=[ps.labels[j] for j in ps.label[idx]], radius=sc.radius, length=sc.length,
-            steps=ps.steps[idx].copy(), rejected=ps.rejected[idx].copy())
+            steps=ps.steps[idx].copy(), rejected=ps.rejected[idx].copy(), boundary=kind,
+            outcome=outcome, guard=np.zeros(len(idx), np.int8),
+            rebounds=np.zeros(len(idx), np.int64), velocity_after=np.zeros((len(idx), 3)))
         ps.remove(done)
         self.t += dt
+        self.hot_spots.add(batch)
         return batch
 
     def run(self, end: float, every: float, until_done: bool = False) -> Iterator[EventBatch]:
@@ -174,7 +184,8 @@ class Simulation:
         copy.advance(1e-6)
 
     def clear(self) -> None:
-        """Remove every particle; time goes on."""
+        """Remove every particle; time goes on, and so do the hot-spot maps (what landed on
+        the walls stays there)."""
         self.particles.clear()
 
     def reset(self) -> None:
@@ -183,3 +194,4 @@ class Simulation:
         self._rng = np.random.default_rng(self.seed)
         self.t = 0.0
         self.accepted_steps = self.rejected_steps = 0
+        self.hot_spots = HotSpotMap.for_scenario(self.scenario)

@@ -17,10 +17,15 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
 VIRTUAL_MASS_COEFFICIENT = 0.5  # C_m for a sphere, thesis eq. 2.38-2.39
+CONTACTS = ('centre', 'surface')  # walls.contact
+WALLS = ('side', 'headwall')  # boundaries with a wall model (the exit plane always escapes)
+WALL_MODELS = ('stick', 'rebound', 'escape')
+LEGACY_CONTACT = {'center': 'centre', 'surface': 'surface'}  # wall_contact -> walls.contact
 
 
 @dataclass(frozen=True)
@@ -71,8 +76,27 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     _p('forces.gravity', True, 'buoyancy-corrected gravity', runtime=True),
     _p('gravity', [0.0, 0.0, -9.81], 'gravitational acceleration in the chamber frame', 'm/s^2',
        -1e3, 1e3, runtime=True),
-    _p('wall_contact', 'center', 'wall impact when the particle centre or its surface (centre '
-       'at r_wall - D/2) reaches r_wall', choices=('center', 'surface')),
+    _p('walls.contact', 'centre', 'contact with a wall by the particle centre (r = r_wall, '
+       'z = 0) or its surface (r = r_wall - D/2, z = D/2)', choices=CONTACTS, runtime=True),
+    _p('wall_contact', 'center', 'older name of walls.contact (center = centre): surface here '
+       'at start, or any change at run time, sets walls.contact', choices=('center', 'surface'),
+       runtime=True),
+    _p('walls.max_rebounds', 100, 'rebounds after which a particle sticks (the Zeno guard)', '',
+       0, 1_000_000, runtime=True),
+    *(spec for wall in WALLS for spec in (
+        _p(f'walls.{wall}.model', 'stick', f'what the {wall} wall does to a particle that '
+           'touches it: stick (removed there), rebound or escape (removed, nothing deposited)',
+           choices=WALL_MODELS, runtime=True),
+        _p(f'walls.{wall}.restitution', 1.0, f'rebound at the {wall} wall: normal velocity '
+           'reversed and scaled by e', '', 0.0, 1.0, runtime=True),
+        _p(f'walls.{wall}.friction', 0.0, f'rebound at the {wall} wall: tangential velocity '
+           'scaled by 1 - mu', '', 0.0, 1.0, runtime=True))),
+    _p('hot_spots.axial_bins', 50, 'side-wall hot-spot map: bins in z over the chamber length',
+       '', 1, 10000),
+    _p('hot_spots.radial_bins', 20, 'headwall hot-spot map: bins in r over the wall radius', '',
+       1, 10000),
+    _p('hot_spots.azimuthal_bins', 36, 'hot-spot maps: bins in theta over the circumference',
+       '', 1, 10000),
     _p('wall_radius_ratio', 1.0, 'r_wall / a: the radius counted as reaching the wall (the BV '
        'no-slip layer stops heavy particles just short of r = a; the studies use 0.99)', '',
        0.5, 1.0),
@@ -191,10 +215,26 @@ def _check_range(spec: ParameterSpec, value: float) -> None:
 
 
 def resolve(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Defaults updated by `overrides` (flat or nested), each value validated."""
+    """Defaults updated by `overrides` (flat or nested), each value validated, the contact
+    names reconciled (`reconcile_contact`)."""
     params = defaults()
     for name, value in flatten(overrides or {}).items():
         params[name] = check_value(name, value)
+    return reconcile_contact(params)
+
+
+def reconcile_contact(params: dict[str, Any], changed: Collection[str] = ()) -> dict[str, Any]:
+    """Make `walls.contact` and its older name `wall_contact` (center | surface) agree, in
+    place, and return `params`. At start (nothing `changed`) surface wins if either name says
+    it: both default to the centre, so a file or `--set` giving only one of them is obeyed. At
+    run time the name in `changed` wins; both changed to different contacts is refused."""
+    legacy = LEGACY_CONTACT[params['wall_contact']]
+    if {'wall_contact', 'walls.contact'} <= set(changed) and legacy != params['walls.contact']:
+        raise ParameterError('wall_contact', f'{params["wall_contact"]!r} contradicts '
+                             f'walls.contact {params["walls.contact"]!r} set with it')
+    if 'wall_contact' in changed or ('walls.contact' not in changed and legacy == 'surface'):
+        params['walls.contact'] = legacy
+    params['wall_contact'] = 'center' if params['walls.contact'] == 'centre' else 'surface'
     return params
 
 

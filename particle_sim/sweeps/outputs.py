@@ -4,7 +4,10 @@
 renamed into place only when complete (a reader or a resumed sweep never sees half a file; a
 task run twice, after a worker died, writes the same bytes again). Its rows are the `--events`
 fields of each particle fate (`EventBatch.to_dicts`: type, id, t, x, y, z, r_over_a, z_over_a,
-vx, vy, vz, diameter, density, label, steps, rejected) with `id` numbered through the point,
+vx, vy, vz, diameter, density, label, steps, rejected; for a wall contact boundary, outcome,
+rebounds, normal_speed, tangential_speed, impact_angle, kinetic_energy, mass, guard and, for a
+rebound, vx_after, vy_after, vz_after: null where an event has no such field) with `id`
+numbered through the point,
 then `point` and one column per grid key named as the key. The file's key-value metadata holds
 the task's counts (`particle_sim.counts`: injected, every event type, still_live), so a resumed
 sweep rebuilds its summary from the files alone. Read the dataset with
@@ -24,14 +27,18 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..engine.events import EVENT_TYPES
+from ..engine.events import EVENT_TYPES, IMPACT_FIELDS
 
 EVENT_FIELDS = (('type', pa.string()), ('id', pa.int64()), ('t', pa.float64()),
                 ('x', pa.float64()), ('y', pa.float64()), ('z', pa.float64()),
                 ('r_over_a', pa.float64()), ('z_over_a', pa.float64()),
                 ('vx', pa.float64()), ('vy', pa.float64()), ('vz', pa.float64()),
                 ('diameter', pa.float64()), ('density', pa.float64()), ('label', pa.string()),
-                ('steps', pa.int64()), ('rejected', pa.int64()))
+                ('steps', pa.int64()), ('rejected', pa.int64()),
+                ('boundary', pa.string()), ('outcome', pa.string()), ('rebounds', pa.int64()),
+                *((name, pa.float64()) for name in IMPACT_FIELDS), ('guard', pa.string()),
+                ('vx_after', pa.float64()), ('vy_after', pa.float64()),
+                ('vz_after', pa.float64()))
 COUNTS = ('injected', *EVENT_TYPES.values(), 'still_live')
 SUMMARY_COUNTS = ('injected', 'wall_impact', 'headwall', 'exit', 'invalid', 'still_live')
 THRESHOLD_COLUMNS = ('critical_diameter', 'lower', 'upper', 'evaluations')
@@ -68,7 +75,7 @@ def fates_schema(grid_types: dict[str, pa.DataType]) -> pa.Schema:
 def write_fates(path: Path, rows: list[dict], point: int, values: dict[str, Any],
                 schema: pa.Schema, counts: dict[str, int]) -> None:
     """One task's fate rows (event dicts) with the point's columns, atomically at `path`."""
-    columns = {name: [row[name] for row in rows] for name, _ in EVENT_FIELDS}
+    columns = {name: [row.get(name) for row in rows] for name, _ in EVENT_FIELDS}
     columns['point'] = [point] * len(rows)
     for key, value in values.items():
         c = cell(value)

@@ -89,7 +89,7 @@ def run_batch(task: BatchTask) -> dict[str, int]:
     for batch in sim.run(task.end, 1.0 / sc['publish_rate'], task.until_done):
         for name, k in batch.counts().items():
             counts[name] += k
-        rows += batch.to_dicts()
+        rows += [row for row in batch.to_dicts() if row['type'] != 'rebound']  # fates only
     counts['still_live'] = sim.particles.n
     for row in rows:
         row['id'] += task.first
