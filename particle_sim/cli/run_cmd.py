@@ -2,7 +2,8 @@
 
 Reads the same parameter files as the node (`--params`, `--set NAME=VALUE`), injects every
 `--request` file at t = 0, advances the particles in output intervals and writes what was asked:
-`--events` (JSON lines, one per particle fate: wall_impact, headwall, exit, invalid),
+`--events` (JSON lines, one per event: the fates wall_impact, headwall, exit, invalid, and
+rebounds; wall contacts with their impact record),
 `--trajectories` (CSV `t,id,x,y,z,vx,vy,vz,diameter`, SI, every `--every` s from t = 0),
 `--mcap` (the node's topics: particles, events, the requests, /clock), `--bag` (the same as a
 rosbag2 bag directory, split by `record.max_bag_size` / `record.max_bag_duration` within
@@ -166,6 +167,8 @@ class Outputs:
                 self.impacts.append(batch.state[wall, :3])
                 hits = np.vstack(self.impacts)
                 self.rrd.log_impacts(self.sim.t, hits, batch.diameter[wall])
+            if batch.contact.any():
+                self.rrd.log_hot_spots(self.sim.t, *self.sim.hot_spots.surface_cells('energy'))
 
     def close(self) -> list[str]:
         written = []
@@ -248,7 +251,8 @@ def run(args: argparse.Namespace) -> int:
     injected = counts['injected']
     print(f'simulated {sim.t:.6g} s in {time.perf_counter() - started:.1f} s: '
           f'{injected} injected, {wall} wall impacts, {counts["headwall"]} headwall, '
-          f'{counts["exit"]} exits, {counts["invalid"]} invalid, {left} still live; '
+          f'{counts["exit"]} exits, {counts["invalid"]} invalid, {left} still live, '
+          f'{counts["rebound"]} rebounds; '
           f'confinement {1.0 - wall / injected if injected else 1.0:.3f}')
     steps = np.concatenate([*fate_steps, sim.particles.steps[:left]])
     print(f'tracer steps: {steps.mean() if len(steps) else 0.0:.1f} mean, '

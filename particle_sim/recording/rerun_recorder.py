@@ -7,7 +7,9 @@ Entities (chamber frame, metres; timeline ``sim_time``, a duration in seconds):
 - ``legend/diameter``: static colour scale beside the chamber (swatches 1-100 um, labelled).
 - ``world/particles``: Points3D of the live particles, with a ``particle_id`` component.
 - ``world/trails``: LineStrips3D, recent positions of (some) particles.
-- ``world/wall_impacts``: Points3D, every wall impact so far (the thesis's "hot spots").
+- ``world/wall_impacts``: Points3D, every wall impact so far.
+- ``world/hot_spots``: Points3D, the hot-spot map (engine.hot_spots): the wall bins hit so far
+  on the chamber surface, coloured by impact energy per area (log scale over the map's range).
 - ``stats/live``, ``stats/impacts``, ``stats/confinement``: Scalars.
 
 Point size: a particle's physical radius (0.5-50 um) would be invisible in a 0.1 m chamber, so
@@ -56,6 +58,11 @@ _VIRIDIS = np.array(
     ],
     dtype=float,
 )  # fmt: skip
+_INFERNO = np.array(
+    [(0, 0, 4), (40, 11, 84), (101, 21, 110), (159, 42, 99), (212, 72, 66), (245, 125, 21),
+     (250, 193, 39), (252, 255, 164)],
+    dtype=float,
+)  # fmt: skip
 _CHAMBER_COLOUR = (160, 160, 170)
 _TRAIL_COLOUR = (170, 175, 230, 90)  # faint: trails show paths without hiding the particles
 _LEGEND_DIAMETERS = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4)  # m
@@ -72,12 +79,26 @@ def _log_scale(diameters: np.ndarray) -> np.ndarray:
     return (np.log10(d) - lo) / (hi - lo)
 
 
+def _palette(fraction: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """RGB (N, 3) uint8 interpolated in `table` (K, 3) at fractions 0..1."""
+    s = np.asarray(fraction, dtype=float) * (len(table) - 1)
+    i = np.minimum(s.astype(int), len(table) - 2)
+    f = (s - i)[:, None]
+    return ((1 - f) * table[i] + f * table[i + 1]).round().astype(np.uint8)
+
+
 def diameter_colours(diameters: np.ndarray) -> np.ndarray:
     """RGB (N, 3) uint8 for diameters (m): viridis on log10 D over D_RANGE (1-100 um)."""
-    s = _log_scale(diameters) * (len(_VIRIDIS) - 1)
-    i = np.minimum(s.astype(int), len(_VIRIDIS) - 2)
-    f = (s - i)[:, None]
-    return ((1 - f) * _VIRIDIS[i] + f * _VIRIDIS[i + 1]).round().astype(np.uint8)
+    return _palette(_log_scale(diameters), _VIRIDIS)
+
+
+def heat_colours(values: np.ndarray) -> np.ndarray:
+    """RGB (N, 3) uint8 for positive values: inferno on log10 over their own range."""
+    logs = np.log10(np.asarray(values, dtype=float))
+    if len(logs) == 0:
+        return np.zeros((0, 3), np.uint8)
+    span = logs.max() - logs.min()
+    return _palette((logs - logs.min()) / span if span > 0 else np.ones(len(logs)), _INFERNO)
 
 
 def _id_colours(ids: np.ndarray) -> np.ndarray:
@@ -262,6 +283,17 @@ class RerunRecorder:
                 colors=diameter_colours(self._impact_diameters),
             ),
         )
+
+    def log_hot_spots(self, t: float, points: np.ndarray, energy_per_area: np.ndarray) -> None:
+        """The hot-spot map at time t (s): the wall bins hit so far, as points (M, 3) m on
+        the chamber surface coloured by their impact energy per area (J/m^2, log scale)."""
+        if len(points) and self._at(t):  # (AnyValues refuses an empty batch)
+            self._stream.log(
+                "world/hot_spots",
+                rr.Points3D(np.asarray(points, dtype=np.float32).reshape(-1, 3),
+                            radii=rr.Radius.ui_points(5.0), colors=heat_colours(energy_per_area)),
+                rr.AnyValues(energy_per_area=np.asarray(energy_per_area, dtype=float)),
+            )
 
     def log_scalars(self, t: float, live: int, impacts: int, confinement_fraction: float) -> None:
         """Time-series values at time t (s): live count, cumulative wall impacts, and the

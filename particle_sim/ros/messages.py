@@ -14,6 +14,9 @@ Display choices (markers are for eyes; the cloud carries the physics):
   `MAX_TRAILS` particles (50-point trails of 5000 particles would be 12 MB per message).
 - Wall impacts: one SPHERE_LIST (ns 'wall_impacts', id 0) of the most recent impacts, capped at
   `markers.max_particles`.
+- Hot spots: one CUBE_LIST (ns 'hot_spots', id 0) of the wall bins hit so far (the node's
+  hot-spot map, engine.hot_spots), on the chamber surface, coloured by impact energy per area
+  (log scale over the map's range).
 - Chamber: LINE_LIST rings and generators (ns 'chamber', id 0), preceded by a DELETEALL so the
   latched array also clears a viewer after a reset.
 """
@@ -24,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..recording.rerun_recorder import diameter_colours
+from ..recording.rerun_recorder import diameter_colours, heat_colours
 from .cdr import CdrWriter
 
 # sensor_msgs/PointField datatypes
@@ -41,9 +44,10 @@ CLOUD_DTYPE = np.dtype({'names': [name for name, _ in CLOUD_FIELDS],
                         'itemsize': POINT_STEP})
 
 # visualization_msgs/Marker types and actions
-LINE_LIST, SPHERE_LIST = 5, 7
+LINE_LIST, CUBE_LIST, SPHERE_LIST = 5, 6, 7
 ADD, DELETEALL = 0, 3
 SPHERE_SCALE = 0.02  # sphere diameter / chamber radius
+HOT_SPOT_SCALE = 0.04  # hot-spot cube edge / chamber radius
 MAX_TRAILS = 200
 _IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 MAX_FIELD_NAME = 32  # characters of a PointField name (it is quoted in rejections)
@@ -273,6 +277,15 @@ def sphere_list(ns: str, positions: np.ndarray, diameters: np.ndarray, cap: int,
     size = SPHERE_SCALE * radius
     return MarkerSpec(ns, SPHERE_LIST, positions[idx], (size, size, size),
                       colors=_rgba(diameters[idx]))
+
+
+def hot_spot_cubes(points: np.ndarray, energy_per_area: np.ndarray, radius: float
+                   ) -> MarkerSpec:
+    """A CUBE_LIST of hot-spot bins at points (k, 3) m coloured by energy per area (J/m^2)."""
+    size = HOT_SPOT_SCALE * radius
+    colors = np.ones((len(points), 4), np.float32)
+    colors[:, :3] = heat_colours(energy_per_area) / 255.0
+    return MarkerSpec('hot_spots', CUBE_LIST, points, (size, size, size), colors=colors)
 
 
 def chamber_outline(radius: float, length: float, rings: int = 4,

@@ -76,10 +76,11 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
+from ..engine.events import EVENT_TYPES, REBOUND_EVENT
 from ..engine.particles import CapacityError
 from ..engine.request import RequestError, parse_request, request_to_dict
 from ..engine.simulation import Simulation
-from ..engine.stepper import EXIT, HEADWALL, INVALID, WALL
+from ..engine.stepper import INVALID, WALL
 from ..physics.parameters import ParameterError, scenario
 from ..recording.mcap_writer import RecordingError
 from ..recording.thinning import FrameThinner
@@ -145,8 +146,7 @@ class ParticleSimNode(Node):
         self.frame_id = params['frame_id']
         self.paused = False
         self.counts = dict.fromkeys(('received', 'injected_requests', 'injected', 'rejected',
-                                     'dropped', 'wall_impact', 'headwall', 'exit', 'invalid'),
-                                    0)
+                                     'dropped', *EVENT_TYPES.values()), 0)
         self._rejections: Counter[str] = Counter()
         self._dropped_reported = 0
         self._recording_error = ''
@@ -364,9 +364,13 @@ class ParticleSimNode(Node):
                                       cap, radius),
                  messages.sphere_list('fates', np.concatenate(ended), np.concatenate(ended_d),
                                       cap, radius)]
+        hot_points, hot_energy = self.sim.hot_spots.surface_cells('energy')
+        specs.append(messages.hot_spot_cubes(hot_points, hot_energy, radius))
         if self._param('trail_length') > 1:
             specs.append(self._trails.marker(radius))
         self._send(self._pub_markers, messages.marker_array(specs, stamp, self.frame_id))
+        if self._rrd is not None and len(hot_points):
+            self._rrd.log_hot_spots(self.sim.t, hot_points, hot_energy)
         if self._rrd is not None and self._param('trail_length') > 1:
             self._rrd.log_trails(self.sim.t, self._trails.strips(self._rrd.max_trails))
 
@@ -404,7 +408,7 @@ class ParticleSimNode(Node):
             'dropped_requests': c['dropped'], 'queued_requests': len(self._queue),
             'max_queued_requests': MAX_QUEUED_REQUESTS, 'shedding': shedding,
             'wall_impacts': c['wall_impact'], 'headwall': c['headwall'], 'exits': c['exit'],
-            'invalid': c['invalid'],
+            'invalid': c['invalid'], 'rebounds': c['rebound'],
             'recording': self._recording_error or ('on' if self._mcap is not None else 'off'),
             **({'bag_splits': len(self._mcap.splits),
                 'bag_deleted_splits': self._mcap.deleted_splits}
@@ -429,13 +433,12 @@ class ParticleSimNode(Node):
     def _publish_events(self, batch) -> None:
         if not len(batch):
             return
-        for kind, name in ((WALL, 'wall_impact'), (HEADWALL, 'headwall'), (EXIT, 'exit'),
-                           (INVALID, 'invalid')):
-            self.counts[name] += batch.count(kind)
+        for name, k in batch.counts().items():
+            self.counts[name] += k
         if batch.count(INVALID):
             self.get_logger().warning(f'{batch.count(INVALID)} particle(s) removed: non-finite '
                                       'state (invalid event)', throttle_duration_sec=1.0)
-        ended = batch.kind != INVALID
+        ended = (batch.kind != INVALID) & (batch.kind != REBOUND_EVENT)
         if ended.any():
             self._fates.append((time.monotonic(), batch.state[ended, :3], batch.diameter[ended]))
         wall = batch.kind == WALL

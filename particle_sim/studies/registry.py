@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from . import bv_forces, bv_trajectories, flow_profiles, srm_forces, srm_trajectories
+from . import (
+    bv_forces,
+    bv_trajectories,
+    flow_profiles,
+    hot_spots,
+    srm_forces,
+    srm_trajectories,
+)
 
 STUDIES: dict[str, Callable] = {
     'fig3_3': flow_profiles.fig3_3,
@@ -27,6 +34,7 @@ STUDIES: dict[str, Callable] = {
     'fig5_8': bv_trajectories.fig5_8,
     'fig5_9': bv_trajectories.fig5_9,
     'bv_checks': bv_trajectories.bv_checks,
+    'hot-spots': hot_spots.hot_spots,
 }
 
 
