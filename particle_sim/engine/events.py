@@ -74,9 +74,13 @@ class EventBatch:
 
     def impact_record(self) -> dict[str, np.ndarray]:
         """The impact record of every event (walls.impact_record; NaN where not a contact)."""
-        record = impact_record(self.state[:, :3], self.state[:, 3:], self.diameter,
-                               self.density, self.boundary == HEADWALL)
-        return {name: np.where(self.contact, values, np.nan) for name, values in record.items()}
+        on = self.contact
+        record = impact_record(self.state[on, :3], self.state[on, 3:], self.diameter[on],
+                               self.density[on], self.boundary[on] == HEADWALL)
+        out = {name: np.full(len(self.ids), np.nan) for name in IMPACT_FIELDS}
+        for name, values in record.items():
+            out[name][on] = values
+        return out
 
     def to_dicts(self) -> list[dict]:
         """JSON-ready dicts with the SPEC §6 fields: type, id, t, x, y, z, r_over_a, z_over_a,

@@ -20,11 +20,13 @@ class ParticleSet:
     `density` (kg/m^3), `ids` (uint32, unique per run), `label` (int32 index into `labels`),
     `t_injected` (s); the tracer's per-particle state: `step` (s, the next step; 0 = not yet
     started), `error` (the last accepted error norm), `steps` and `rejected` (accepted and
-    rejected steps so far). Only the first `n` columns are live."""
+    rejected steps so far) and `rebounds` (wall rebounds so far). Only the first `n` columns are
+    live."""
 
     _PER_PARTICLE = {'diameter': np.float64, 'density': np.float64, 'ids': np.uint32,
                      'label': np.int32, 't_injected': np.float64, 'step': np.float64,
-                     'error': np.float64, 'steps': np.int64, 'rejected': np.int64}
+                     'error': np.float64, 'steps': np.int64, 'rejected': np.int64,
+                     'rebounds': np.int64}
 
     def __init__(self, max_particles: int, capacity: int = 1024):
         self.max_particles = int(max_particles)
@@ -85,7 +87,7 @@ class ParticleSet:
         self.ids[sl] = ids
         self.label[sl] = self.label_id(label)
         self.t_injected[sl] = t
-        for arr in (self.step, self.error, self.steps, self.rejected):
+        for arr in (self.step, self.error, self.steps, self.rejected, self.rebounds):
             arr[sl] = 0
         self.n += k
         self.next_id += k

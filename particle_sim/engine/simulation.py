@@ -13,7 +13,7 @@ from ..flows.solid_rocket_motor import SolidRocketMotor
 from ..physics.forces import force_constants
 from ..physics.parameters import Scenario, check_value, reconcile_contact
 from . import stepper, walls
-from .events import NO_OUTCOME, EventBatch
+from .events import NO_OUTCOME, REBOUND_EVENT, EventBatch
 from .hot_spots import HotSpotMap
 from .injection import sample_request
 from .particles import ParticleSet
@@ -21,6 +21,7 @@ from .profile_table import tabulate
 from .request import InjectionRequest, RequestDefaults
 
 FLOW_KINDS = {'bv': stepper.KIND_BV, 'srm': stepper.KIND_SRM}
+BOUNCE_SLOTS = 4  # rebounds a particle records per kernel pass before it pauses for the next
 
 
 def make_flow(sc: Scenario) -> AxisymmetricFlow:
@@ -131,43 +132,83 @@ class Simulation:
         return out.T
 
     def advance(self, dt: float) -> EventBatch:
-        """Advance every live particle by dt (s); remove and return those that hit a boundary.
+        """Advance every live particle by dt (s); remove those that hit a boundary and stay
+        (or exit), and return their events with every rebound's, in time order.
         `accepted_steps` and `rejected_steps` grow by the steps this took."""
         ps = self.particles
         n = ps.n
         status = np.zeros(n, np.int8)
         event_t = np.zeros(n)
         event_state = np.zeros((6, n))
+        outcome = np.full(n, NO_OUTCOME, np.int8)
+        guard = np.zeros(n, np.int8)
+        bounces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # index, t, data
         if n:
             before = int(ps.steps[:n].sum()), int(ps.rejected[:n].sum())
-            stepper.advance_kernel(self._kind, self._prm, self._tab, self._g, self._c, ps.state,
-                                   ps.diameter, ps.density, ps.step, ps.error, ps.steps,
-                                   ps.rejected, n, float(dt), status, event_t, event_state)
+            t_start = np.zeros(n)
+            t_reached = np.empty(n)
+            bounce_count = np.zeros(n, np.int64)
+            bounce_t = np.empty((n, BOUNCE_SLOTS))
+            bounce_data = np.empty((n, BOUNCE_SLOTS, 12))
+            while True:  # a particle whose rebound record filled up goes on in another pass
+                stepper.advance_kernel(
+                    self._kind, self._prm, self._tab, self._g, self._c, self._walls, ps.state,
+                    ps.diameter, ps.density, ps.step, ps.error, ps.steps, ps.rejected,
+                    ps.rebounds, n, float(dt), t_start, status, event_t, event_state, outcome,
+                    guard, t_reached, bounce_count, bounce_t, bounce_data)
+                for i in np.flatnonzero(bounce_count * (t_start < dt)):
+                    k = bounce_count[i]
+                    bounces.append((np.full(k, i), bounce_t[i, :k].copy(),
+                                    bounce_data[i, :k].copy()))
+                paused = (status == stepper.ALIVE) & (t_start < dt) & (t_reached < dt)
+                if not paused.any():
+                    break
+                t_start = np.where(paused, t_reached, dt)
             self.accepted_steps += int(ps.steps[:n].sum()) - before[0]
             self.rejected_steps += int(ps.rejected[:n].sum()) - before[1]
         done = status != stepper.ALIVE
         sc = self.scenario
-        if not done.any():
+        if not done.any() and not bounces:
             self.t += dt
             return EventBatch.empty(sc.radius, sc.length)
-        idx = np.flatnonzero(done)
-        idx = idx[np.argsort(event_t[idx], kind='stable')]
-        kind = status[idx]
-        outcome = np.full(len(idx), NO_OUTCOME, np.int8)
-        for code, wall in ((stepper.WALL, 'side'), (stepper.HEADWALL, 'headwall')):
-            outcome[kind == code] = walls.WALL_MODELS.index(sc[f'walls.{wall}.model'])
-        batch = EventBatch(
-            kind=kind, ids=ps.ids[idx].copy(), t=self.t + event_t[idx],
-            state=event_state[:, idx].T.copy(), diameter=ps.diameter[idx].copy(),
-            density=ps.density[idx].copy(),
-            label=[ps.labels[j] for j in ps.label[idx]], radius=sc.radius, length=sc.length,
-            steps=ps.steps[idx].copy(), rejected=ps.rejected[idx].copy(), boundary=kind,
-            outcome=outcome, guard=np.zeros(len(idx), np.int8),
-            rebounds=np.zeros(len(idx), np.int64), velocity_after=np.zeros((len(idx), 3)))
+        batch = self._events(np.flatnonzero(done), status, event_t, event_state, outcome, guard,
+                             bounces)
         ps.remove(done)
         self.t += dt
         self.hot_spots.add(batch)
         return batch
+
+    def _events(self, idx, status, event_t, event_state, outcome, guard, bounces) -> EventBatch:
+        """The EventBatch of the fates of particles `idx` and the rebounds (per particle:
+        indices, time offsets, bounce_data rows of stepper._record_bounce), in time order."""
+        ps, sc = self.particles, self.scenario
+        b_idx = np.concatenate([b[0] for b in bounces] or [np.zeros(0, np.int64)])
+        b_t = np.concatenate([b[1] for b in bounces] or [np.zeros(0)])
+        b_data = np.concatenate([b[2] for b in bounces] or [np.zeros((0, 12))])
+        k, m = len(idx), len(b_idx)
+        who = np.concatenate([idx, b_idx]).astype(np.int64)
+        t = np.concatenate([event_t[idx], b_t])
+        count = np.concatenate([ps.rebounds[idx], b_data[:, 10].astype(np.int64)])
+        order = np.lexsort((count, t))  # by time; a particle's own events in their order
+        who, t = who[order], t[order]
+
+        def joined(fates, rebounds):
+            return np.concatenate([fates, rebounds])[order]
+
+        after = joined(np.zeros((k, 3)), b_data[:, 6:9])
+        boundary = joined(status[idx], b_data[:, 9].astype(np.int8))
+        return EventBatch(
+            kind=joined(status[idx], np.full(m, REBOUND_EVENT, np.int8)),
+            ids=ps.ids[who].copy(), t=self.t + t,
+            state=joined(event_state[:, idx].T, b_data[:, :6]),
+            diameter=ps.diameter[who].copy(), density=ps.density[who].copy(),
+            label=[ps.labels[j] for j in ps.label[who]], radius=sc.radius, length=sc.length,
+            steps=joined(ps.steps[idx], b_data[:, 11].astype(np.int64)),
+            rejected=ps.rejected[who].copy(), boundary=boundary,
+            outcome=joined(outcome[idx], np.full(m, walls.REBOUND, np.int8)),
+            guard=joined(guard[idx], np.zeros(m, np.int8)),
+            rebounds=count[order],
+            velocity_after=after)
 
     def run(self, end: float, every: float, until_done: bool = False) -> Iterator[EventBatch]:
         """Advance in intervals of `every` (s) up to simulation time `end` (s), or with

@@ -58,6 +58,7 @@ from ..physics.forces import (
     particle_coefficients,
 )
 from .profile_table import S_MAX, table_profile, table_values
+from .walls import REBOUND, interact, rebounds_at, side_normal
 
 # numba's workqueue threading layer unless the user chose one: on a machine whose other core is
 # busy, an OpenMP parallel region waited ~15 ms for its descheduled worker (measured: 15 ms per
@@ -231,21 +232,22 @@ def _step_from(kind, prm, tab, g, coef, c, lam, h, f1, s):
 
 
 @njit(cache=True)
-def _boundary(which, x, y, z, r_wall, length):
-    """Signed distance-like boundary function, < 0 inside: wall (r^2 - r_w^2), headwall, exit."""
+def _boundary(which, x, y, z, r_wall, z_head, length):
+    """Signed distance-like boundary function, < 0 inside: wall (r^2 - r_w^2), headwall
+    (z_head - z), exit (z - L)."""
     if which == WALL:
         return x * x + y * y - r_wall * r_wall
     if which == HEADWALL:
-        return -z
+        return z_head - z
     return z - length
 
 
 @njit(cache=True)
-def _crossed(x, y, z, r_wall, length):
+def _crossed(x, y, z, r_wall, z_head, length):
     """The first boundary (WALL, HEADWALL, EXIT) the point is beyond, or ALIVE."""
     if x * x + y * y >= r_wall * r_wall:
         return WALL
-    if z <= 0.0:
+    if z <= z_head:
         return HEADWALL
     if z >= length:
         return EXIT
@@ -253,12 +255,13 @@ def _crossed(x, y, z, r_wall, length):
 
 
 @njit(cache=True)
-def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, length):
-    """Step length in (0, h] to the crossing of boundary `which` (regula falsi, Illinois)."""
+def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, z_head, length):
+    """Step lengths (lo, hi) in [0, h] bracketing the crossing of boundary `which` (regula
+    falsi, Illinois): the state at hi is on or beyond it, at lo inside."""
     lo, hi = 0.0, h
-    f_lo = _boundary(which, s0[0], s0[1], s0[2], r_wall, length)
+    f_lo = _boundary(which, s0[0], s0[1], s0[2], r_wall, z_head, length)
     e = _step_from(kind, prm, tab, g, coef, c, lam, h, f1, s0)
-    f_hi = _boundary(which, e[0], e[1], e[2], r_wall, length)
+    f_hi = _boundary(which, e[0], e[1], e[2], r_wall, z_head, length)
     side = 0
     for _ in range(60):
         if f_hi == f_lo:
@@ -267,7 +270,7 @@ def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, length):
         if not (lo < mid < hi):
             mid = 0.5 * (lo + hi)
         e = _step_from(kind, prm, tab, g, coef, c, lam, mid, f1, s0)
-        f_mid = _boundary(which, e[0], e[1], e[2], r_wall, length)
+        f_mid = _boundary(which, e[0], e[1], e[2], r_wall, z_head, length)
         if f_mid >= 0.0:
             hi, f_hi = mid, f_mid
             if side == 1:
@@ -280,7 +283,7 @@ def _locate(kind, prm, tab, g, coef, c, lam, h, f1, s0, which, r_wall, length):
             side = -1
         if hi - lo <= 1e-13 * h:
             break
-    return hi
+    return lo, hi
 
 
 @njit(cache=True)
@@ -320,11 +323,14 @@ def _error_norm(g, lam, f4, f5, kb4):
         dnx, dnw = f4[k] - f5[k], f4[k + 3] - f5[k + 3]
         dx = max(dx, abs(kb4[0] * dnx + kb4[1] * dnw))
         dw = max(dw, abs(kb4[2] * dnw))
-    a = g[RADIUS]
-    speed = max(g[VELOCITY], lam * a)
-    if not speed > 0.0:  # still gas and no drag
-        speed = 1.0
-    return max(dx / a, dw / speed) / g[TOLERANCE]
+    return max(dx / g[RADIUS], dw / _speed_scale(g, lam)) / g[TOLERANCE]
+
+
+@njit(cache=True)
+def _speed_scale(g, lam):
+    """The error control's velocity scale (m/s): max(U, lam a), 1 in still gas and no drag."""
+    speed = max(g[VELOCITY], lam * g[RADIUS])
+    return speed if speed > 0.0 else 1.0
 
 
 @njit(cache=True)
@@ -337,24 +343,26 @@ def _controller_factor(err, err_prev):
 
 
 @njit(cache=True)
-def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, error,
-                 steps, rejected, status, event_t, event_state):
+def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t0, step, error,
+                 steps, rejected, rebounds, status, event_t, event_state, outcome, guard,
+                 t_reached, bounce_count, bounce_t, bounce_data):
     sv = (state[0, i], state[1, i], state[2, i], state[3, i], state[4, i], state[5, i])
     sound = 0.0 < diameter < math.inf and 0.0 < density < math.inf
     for k in range(6):
         sound = sound and math.isfinite(sv[k])
     if not sound:  # a state or property the physics cannot take: removed before any step
-        _finish(i, INVALID, 0.0, sv, status, event_t, event_state)
+        _finish(i, INVALID, t0, sv, status, event_t, event_state)
         return
     coef = particle_coefficients(diameter, density, c)
     r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
+    z_head = g[SURFACE_CONTACT] * 0.5 * diameter
     length = g[LENGTH]
     smp0 = flow_sample(kind, prm, tab, g, sv[0], sv[1], sv[2])
     s = (sv[0], sv[1], sv[2], smp0[0] - sv[3], smp0[1] - sv[4], smp0[2] - sv[5])  # (x, w)
     h = step[i] if step[i] > 0.0 else _initial_step(g, smp0)
     err_prev = error[i] if error[i] > 0.0 else 1.0
     rate0 = drag_rate(coef, c, s[3], s[4], s[5])
-    t = 0.0
+    t = t0
     while dt - t > 1e-14 * dt:
         h = min(h, _step_bound(g, smp0))
         lam = drag_slope(coef, rate0)
@@ -373,11 +381,11 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
                                   _derivative(smp1, coef, c, lam, rate1, e[3], e[4], e[5]), kb4)
             which, best = ALIVE, h_try
             if err <= 1.0:
-                which = _crossed(e[0], e[1], e[2], r_wall, length)
+                which = _crossed(e[0], e[1], e[2], r_wall, z_head, length)
                 if which == ALIVE:
                     break
                 best, which, e, smp1 = _first_crossing(kind, prm, tab, g, coef, c, lam, h_try,
-                                                       f1, s, e, r_wall, length)
+                                                       f1, s, e, r_wall, z_head, length, walls)
                 if which != INVALID:
                     break
             misses += 1
@@ -392,6 +400,25 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
                          max(MIN_FACTOR, SAFETY * math.exp(-0.25 * math.log(err))))
         steps[i] += 1
         sv = (e[0], e[1], e[2], smp1[0] - e[3], smp1[1] - e[4], smp1[2] - e[5])
+        if which == WALL or which == HEADWALL:
+            nx, ny, nz = side_normal(sv[0], sv[1]) if which == WALL else (0.0, 0.0, -1.0)
+            model, reason, ux, uy, uz = interact(
+                walls, which == HEADWALL, rebounds[i],
+                g[TOLERANCE] * _speed_scale(g, drag_slope(coef, rate1)), sv[3], sv[4], sv[5],
+                nx, ny, nz)
+            if model == REBOUND:  # reflected on the boundary: the step goes on from there
+                t += best
+                _record_bounce(i, which, t, sv, ux, uy, uz, rebounds, steps, bounce_count,
+                               bounce_t, bounce_data)
+                s = (e[0], e[1], e[2], smp1[0] - ux, smp1[1] - uy, smp1[2] - uz)
+                smp0, rate0 = smp1, drag_rate(coef, c, s[3], s[4], s[5])
+                if bounce_count[i] == bounce_t.shape[1]:  # the call's record is full: pause
+                    for k, v in enumerate((e[0], e[1], e[2], ux, uy, uz)):
+                        state[k, i] = v
+                    step[i], error[i], t_reached[i] = h, err_prev, t
+                    return
+                continue
+            outcome[i], guard[i] = model, reason
         if which != ALIVE:
             step[i] = h
             _finish(i, which, t + best, sv, status, event_t, event_state)
@@ -409,19 +436,41 @@ def _advance_one(kind, prm, tab, g, c, state, i, diameter, density, dt, step, er
 
 
 @njit(cache=True)
-def _first_crossing(kind, prm, tab, g, coef, c, lam, h, f1, s, e, r_wall, length):
+def _record_bounce(i, which, t, sv, ux, uy, uz, rebounds, steps, bounce_count, bounce_t,
+                   bounce_data):
+    """Particle i's rebound at time offset t (s) into the call's record: bounce_data row =
+    state at contact (x m, v m/s), velocity after (m/s), boundary code, earlier rebounds,
+    accepted steps so far."""
+    k = bounce_count[i]
+    bounce_t[i, k] = t
+    for j in range(6):
+        bounce_data[i, k, j] = sv[j]
+    bounce_data[i, k, 6], bounce_data[i, k, 7], bounce_data[i, k, 8] = ux, uy, uz
+    bounce_data[i, k, 9], bounce_data[i, k, 10], bounce_data[i, k, 11] = which, rebounds[i], \
+        steps[i]
+    bounce_count[i] = k + 1
+    rebounds[i] += 1
+
+
+@njit(cache=True)
+def _first_crossing(kind, prm, tab, g, coef, c, lam, h, f1, s, e, r_wall, z_head, length,
+                    walls):
     """The earliest boundary crossed by the step of length h from s to e (both (x, w)): (step
     length to it (s), its code, the (x, w) on it and the gas sample there), or code INVALID if
-    it cannot be put on the boundary."""
-    best, which = h, ALIVE
+    it cannot be put on the boundary. On a wall that rebounds, the point is the last one found
+    inside it (within the located bracket), so that the reflected particle starts inside."""
+    best, best_lo, which = h, h, ALIVE
     for b in (WALL, HEADWALL, EXIT):
-        if _boundary(b, e[0], e[1], e[2], r_wall, length) >= 0.0:
-            hb = _locate(kind, prm, tab, g, coef, c, lam, h, f1, s, b, r_wall, length)
+        if _boundary(b, e[0], e[1], e[2], r_wall, z_head, length) >= 0.0:
+            lo, hb = _locate(kind, prm, tab, g, coef, c, lam, h, f1, s, b, r_wall, z_head,
+                             length)
             if hb <= best:
-                best, which = hb, b
+                best, best_lo, which = hb, lo, b
+    if which != EXIT and rebounds_at(walls, which == HEADWALL):
+        best = best_lo
     on = _step_from(kind, prm, tab, g, coef, c, lam, best, f1, s)
     scale = r_wall * r_wall if which == WALL else length
-    if not (_finite(on) and abs(_boundary(which, on[0], on[1], on[2], r_wall, length))
+    if not (_finite(on) and abs(_boundary(which, on[0], on[1], on[2], r_wall, z_head, length))
             <= 1e-9 * scale):
         which = INVALID
     return best, which, on, flow_sample(kind, prm, tab, g, on[0], on[1], on[2])
@@ -445,16 +494,26 @@ def _finish(i, which, t, e, status, event_t, event_state):
 
 
 @njit(parallel=True, cache=True)
-def advance_kernel(kind, prm, tab, g, c, state, diameter, density, step, error, steps,
-                   rejected, n, dt, status, event_t, event_state):
-    """Advance particles [0, n) by dt seconds; finished ones get a status and event data
-    (time offset from the call's start, s; state at the event). Per particle, `step` (s; 0 =
-    not started) and `error` carry the controller's state across calls; `steps` and `rejected`
-    count its accepted and rejected steps."""
+def advance_kernel(kind, prm, tab, g, c, walls, state, diameter, density, step, error, steps,
+                   rejected, rebounds, n, dt, t_start, status, event_t, event_state, outcome,
+                   guard, t_reached, bounce_count, bounce_t, bounce_data):
+    """Advance particles [0, n) from time offset t_start (s; those at dt or beyond are
+    skipped) to dt seconds; finished ones get a status and event data (time offset from the
+    call's start, s; state at the event) and, at a wall, the wall model's `outcome` and Zeno
+    `guard` (engine.walls). A particle's rebounds go into bounce_t / bounce_data (k, slots)
+    by `_record_bounce`; one that fills its slots pauses there, alive, with t_reached (s) <
+    dt, to go on in another call (otherwise t_reached = dt). Per particle, `step` (s; 0 = not
+    started) and `error` carry the controller's state across calls; `steps` and `rejected`
+    count its accepted and rejected steps, `rebounds` its rebounds."""
     for i in prange(n):
-        status[i] = ALIVE
-        _advance_one(kind, prm, tab, g, c, state, i, diameter[i], density[i], dt, step, error,
-                     steps, rejected, status, event_t, event_state)
+        if t_start[i] < dt:
+            status[i] = ALIVE
+            t_reached[i] = dt
+            bounce_count[i] = 0
+            _advance_one(kind, prm, tab, g, c, walls, state, i, diameter[i], density[i], dt,
+                         t_start[i], step, error, steps, rejected, rebounds, status, event_t,
+                         event_state, outcome, guard, t_reached, bounce_count, bounce_t,
+                         bounce_data)
 
 
 @njit(parallel=True, cache=True)

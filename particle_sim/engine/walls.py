@@ -15,9 +15,10 @@ lets the particle out. Each model is a small function of the state at contact, t
 Contact (`walls.contact`): by the centre (r = r_wall, z = 0; the thesis) or by the surface
 (r = r_wall - D/2, z = D/2). A rebound becomes a stick (the Zeno guard) once the particle has
 rebounded `walls.max_rebounds` times, or when the normal speed it would leave with, e v_n, is
-below `tolerance` x the chamber velocity scale: the tracer's error control resolves velocities to
-that scale (positions by a, velocities by U or U_w, docs/TRACER.md), so a slower departure
-cannot be told from resting on the wall, and would only come back at ever shorter steps.
+below `tolerance` x the velocity scale of the tracer's error control for that particle (max(U,
+lambda a), U or U_w the chamber's velocity scale, lambda the drag rate; 1 m/s in still gas
+without drag; docs/TRACER.md): the error control does not resolve a slower departure, which
+cannot be told from resting on the wall and would only come back at ever shorter steps.
 
 The numba functions take the wall settings as one float64 array laid out by the slot names
 below (`wall_settings` builds it from a scenario).
@@ -39,10 +40,11 @@ NO_GUARD, GUARD_MAX_REBOUNDS, GUARD_NORMAL_SPEED = 0, 1, 2
 GUARD_REASONS = {GUARD_MAX_REBOUNDS: 'max_rebounds', GUARD_NORMAL_SPEED: 'normal_speed'}
 
 # Layout of the wall settings array: per wall (side, headwall) model code, restitution,
-# friction; then the contact and the Zeno guard.
+# friction; then the Zeno guard's count. (The contact, centre or surface, is the stepper's
+# geometry, and so is the guard's speed scale.)
 SIDE_MODEL, SIDE_RESTITUTION, SIDE_FRICTION, HEAD_MODEL, HEAD_RESTITUTION, HEAD_FRICTION, \
-    SURFACE_CONTACT, MAX_REBOUNDS, MIN_NORMAL_SPEED = range(9)
-N_WALL_SETTINGS = 9
+    MAX_REBOUNDS = range(7)
+N_WALL_SETTINGS = 7
 
 
 def wall_settings(sc: Scenario) -> np.ndarray:
@@ -53,16 +55,14 @@ def wall_settings(sc: Scenario) -> np.ndarray:
         w[first] = WALL_MODELS.index(p[f'walls.{wall}.model'])
         w[first + 1] = p[f'walls.{wall}.restitution']
         w[first + 2] = p[f'walls.{wall}.friction']
-    w[SURFACE_CONTACT] = float(p['walls.contact'] == 'surface')
     w[MAX_REBOUNDS] = p['walls.max_rebounds']
-    w[MIN_NORMAL_SPEED] = p['tolerance'] * sc.velocity_scale
     return w
 
 
 @njit(cache=True)
-def contact_offset(settings, diameter):
-    """How far inside a wall its contact lies (m): D/2 for surface contact, else 0."""
-    return settings[SURFACE_CONTACT] * 0.5 * diameter
+def rebounds_at(settings, headwall):
+    """Whether the side wall (headwall False) or the headwall has the rebound model."""
+    return settings[HEAD_MODEL if headwall else SIDE_MODEL] == REBOUND
 
 
 @njit(cache=True)
@@ -76,10 +76,11 @@ def rebound_velocity(vx, vy, vz, nx, ny, nz, restitution, friction):
 
 
 @njit(cache=True)
-def interact(settings, headwall, rebounds, vx, vy, vz, nx, ny, nz):
+def interact(settings, headwall, rebounds, min_speed, vx, vy, vz, nx, ny, nz):
     """The wall model of the side wall (headwall False) or the headwall at a contact with
-    velocity v (m/s), outward normal n, after `rebounds` earlier rebounds of the particle:
-    (model applied: STICK, REBOUND or ESCAPE; Zeno guard reason; velocity after (m/s))."""
+    velocity v (m/s), outward normal n, after `rebounds` earlier rebounds of the particle, a
+    departure slower than `min_speed` (m/s) counting as none: (model applied: STICK, REBOUND
+    or ESCAPE; Zeno guard reason; velocity after (m/s))."""
     first = HEAD_MODEL if headwall else SIDE_MODEL
     model = int(settings[first])
     if model != REBOUND:
@@ -88,7 +89,7 @@ def interact(settings, headwall, rebounds, vx, vy, vz, nx, ny, nz):
     vn = vx * nx + vy * ny + vz * nz
     if rebounds >= settings[MAX_REBOUNDS]:
         return STICK, GUARD_MAX_REBOUNDS, vx, vy, vz
-    if e * vn < settings[MIN_NORMAL_SPEED]:
+    if e * vn < min_speed:
         return STICK, GUARD_NORMAL_SPEED, vx, vy, vz
     ux, uy, uz = rebound_velocity(vx, vy, vz, nx, ny, nz, e, settings[first + 2])
     return REBOUND, NO_GUARD, ux, uy, uz
