@@ -72,6 +72,7 @@ def reference_trajectory(sim, position, velocity, diameter: float, density: floa
     coef = np.array(particle_coefficients(float(diameter), float(density), c))
     a, length = g[stepper.RADIUS], g[stepper.LENGTH]
     r_wall = g[stepper.WALL_RADIUS] - g[stepper.SURFACE_CONTACT] * 0.5 * diameter
+    z_head = g[stepper.SURFACE_CONTACT] * 0.5 * diameter  # the headwall's contact plane
 
     def rhs(_t, y):
         return _derivative(kind, prm, g, coef, c, y)
@@ -80,7 +81,7 @@ def reference_trajectory(sim, position, velocity, diameter: float, density: floa
         return (y[0] * y[0] + y[1] * y[1]) / (r_wall * r_wall) - 1.0
 
     def headwall(_t, y):
-        return -y[2] / a
+        return (z_head - y[2]) / a
 
     def exit_plane(_t, y):
         return (y[2] - length) / a
