@@ -50,8 +50,8 @@ particle_sim:
         restitution: 1.0        # e: normal velocity reversed and scaled by e (rebound)
         friction: 0.0           # mu: tangential velocity scaled by 1 - mu (rebound)
     wall_radius_ratio: 1.0
-    max_step: 1.0e-4
-    tolerance: 1.0e-8
+    max_step: 1.0e-2
+    tolerance: 1.0e-9
     publish_rate: 30.0
     real_time_factor: 0.01
     max_particles: 200000

@@ -34,9 +34,11 @@ def _run(case: dict, extra: dict) -> tuple[list[dict], Simulation]:
 @pytest.mark.parametrize('name', ['bv_reference', 'bv_thesis', 'srm_reference'])
 def test_stick_and_centre_contact_keep_the_fates_of_before(name):
     """The defaults (stick, centre contact) give the fates recorded before the wall models
-    existed (tests/data/fates_stick_centre.json, written by main at 13ff445 with
-    stick-only walls): the same fate for every particle, at the same time and place (to the
-    tracer's tolerance), whichever way the defaults are spelled."""
+    existed (tests/data/fates_stick_centre.json, written by main at 13ff445: the Cartesian
+    tracer, stick-only walls, tolerance 1e-8, max_step 1e-4, as the cases set): the same fate
+    for every particle, at the same time, radius and height to the tracers' accuracy, whichever
+    way the defaults are spelled. (Not the azimuth: after ~100 swirl turns the Cartesian
+    tracer's exit azimuth was off by up to 2.6e-4 a, which the meridional tracer removed.)"""
     case = json.loads(GOLDEN.read_text())[name]
     spellings = ({}, {'walls.contact': 'centre', 'walls.side.model': 'stick',
                       'walls.headwall.model': 'stick', 'walls.side.restitution': 0.5},
@@ -49,9 +51,10 @@ def test_stick_and_centre_contact_keep_the_fates_of_before(name):
     assert [(e['id'], e['type']) for e in events] == [(e['id'], e['type']) for e in expected]
     a = sim.scenario.radius
     for got, want in zip(events, expected, strict=True):
-        assert got['t'] == pytest.approx(want['t'], rel=1e-4)
-        for axis in 'xyz':
-            assert got[axis] == pytest.approx(want[axis], abs=1e-5 * a)
+        assert got['t'] == pytest.approx(want['t'], rel=1e-5)
+        assert math.hypot(got['x'], got['y']) == pytest.approx(math.hypot(want['x'], want['y']),
+                                                              abs=1e-6 * a)
+        assert got['z'] == pytest.approx(want['z'], abs=1e-6 * a)
     assert sim.particles.n == case['live_at_end']
     for event in events:
         if event['type'] in ('wall_impact', 'headwall'):

@@ -45,9 +45,11 @@ def departure_angle(event: dict) -> float:
 
 
 def test_elastic_rebounds_keep_the_speed_and_mirror_the_angle():
-    """e = 1, mu = 0, no forces: over dozens of side-wall and headwall bounces the speed stays
-    what it was to round-off, every departure leaves at the angle of incidence, and in the
-    plane every side-wall chord meets the wall at the same angle (a circle's chords)."""
+    """e = 1, mu = 0, no forces: each bounce keeps the speed to round-off and leaves at the
+    angle of incidence; over dozens of side-wall and headwall bounces the speed stays what it
+    was to the tracer's tolerance (in the meridional form a straight flight is integrated, with
+    its centrifugal and Coriolis terms, not exact), and in the plane every side-wall chord
+    meets the wall at the same angle (a circle's chords)."""
     sim = rebounding()
     v0 = np.array([7.0, 3.0, -0.4])
     sim.add_particles([[0.02, -0.01, 0.2]], v0[None, :], 30e-6, 1000.0)
@@ -57,10 +59,12 @@ def test_elastic_rebounds_keep_the_speed_and_mirror_the_angle():
     assert sum(e['boundary'] == 'side' for e in bounces) >= 40
     assert sum(e['boundary'] == 'headwall' for e in bounces) == 1
     speed = np.linalg.norm(v0)
+    tolerance = sim.scenario['tolerance']
     for e in bounces:
-        for key in ('', '_after'):
-            v = np.array([e[f'vx{key}'], e[f'vy{key}'], e[f'vz{key}']])
-            assert np.linalg.norm(v) == pytest.approx(speed, rel=1e-13)
+        v_in, v_out = (np.linalg.norm([e[f'vx{key}'], e[f'vy{key}'], e[f'vz{key}']])
+                       for key in ('', '_after'))
+        assert v_out == pytest.approx(v_in, rel=1e-14)
+        assert v_in == pytest.approx(speed, rel=tolerance)
         assert departure_angle(e) == pytest.approx(e['impact_angle'], abs=1e-9)
     side = [e for e in bounces if e['boundary'] == 'side']
     planar = [math.atan2(math.hypot(e['vx'] * e['y'] - e['vy'] * e['x'], 0.0),
@@ -80,7 +84,7 @@ def test_restitution_halves_the_normal_speed_at_each_bounce():
     normal = np.array([e['normal_speed'] for e in bounces])
     np.testing.assert_allclose(normal[1:] / normal[:-1], 0.5, rtol=1e-9)
     tangential = np.array([e['tangential_speed'] for e in bounces])
-    np.testing.assert_allclose(tangential, tangential[0], rtol=1e-12)
+    np.testing.assert_allclose(tangential, tangential[0], rtol=sim.scenario['tolerance'])
     (last,) = [e for e in events if e['type'] == 'wall_impact']
     assert (last['outcome'], last['guard'], last['rebounds']) == ('stick', 'max_rebounds', 12)
 
