@@ -108,3 +108,21 @@ def test_study_hot_spots_writes_the_maps(tmp_path):
         assert sum(int(r['impacts']) for r in mine) == s['impacts'] > 0
         assert sum(float(r['mass']) for r in mine) == pytest.approx(s['deposited_mass_kg'],
                                                                     rel=1e-5)
+
+
+def test_wall_parameters_change_at_run_time_the_map_bins_do_not():
+    from rclpy.parameter import Parameter
+
+    from particle_sim.physics.parameters import ParameterError, defaults
+    from particle_sim.ros.parameters import RESTART_REASON, check_changes
+
+    current = scenario(defaults()).params
+    changes = check_changes([Parameter('walls.side.model', value='rebound'),
+                             Parameter('walls.headwall.restitution', value=0.3),
+                             Parameter('walls.contact', value='surface')], current)
+    assert changes == {'walls.side.model': 'rebound', 'walls.headwall.restitution': 0.3,
+                       'walls.contact': 'surface'}
+    with pytest.raises(ParameterError, match=RESTART_REASON):
+        check_changes([Parameter('hot_spots.axial_bins', value=10)], current)
+    with pytest.raises(ParameterError, match='walls.side.model'):
+        check_changes([Parameter('walls.side.model', value='bounce')], current)
