@@ -177,3 +177,21 @@ def test_resimulation_of_a_bag_with_rebounds_is_exact(tmp_path):
     assert (tmp_path / 'ev.jsonl').read_text().count('"rebound"') >= 10
     report = resimulate(tmp_path / 'run.mcap')
     assert report.ok and report.max_deviation == 0.0, report.mismatches[:3]
+
+
+def test_a_particle_paused_by_a_full_rebound_record_goes_on_the_same(monkeypatch):
+    """A kernel pass records at most BOUNCE_SLOTS rebounds of a particle, then the particle
+    pauses and the next pass goes on from there: the events and states do not depend on it."""
+    from particle_sim.engine import simulation
+
+    def run(slots):
+        monkeypatch.setattr(simulation, 'BOUNCE_SLOTS', slots)
+        sim = rebounding(restitution=0.9)
+        sim.add_particles([[0.02, -0.01, 0.2], [0.0, 0.05, 0.1]],
+                          np.array([[7.0, 3.0, -0.4], [-2.0, 6.0, 1.0]]), 30e-6, 1000.0)
+        return events_of(sim, 0.2, every=0.1), sim.particles.state[:, :sim.particles.n].copy()
+
+    (one, state_one), (many, state_many) = run(1), run(64)
+    assert sum(e['type'] == 'rebound' for e in one) >= 10
+    assert one == many
+    assert np.array_equal(state_one, state_many)

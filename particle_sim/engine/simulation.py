@@ -22,6 +22,7 @@ from .request import InjectionRequest, RequestDefaults
 
 FLOW_KINDS = {'bv': stepper.KIND_BV, 'srm': stepper.KIND_SRM}
 BOUNCE_SLOTS = 4  # rebounds a particle records per kernel pass before it pauses for the next
+BOUNCE_FIELDS = 13  # a rebound's record (stepper._record_bounce)
 
 
 def make_flow(sc: Scenario) -> AxisymmetricFlow:
@@ -143,24 +144,25 @@ class Simulation:
         event_state = np.zeros((6, n))
         outcome = np.full(n, NO_OUTCOME, np.int8)
         guard = np.zeros(n, np.int8)
-        bounces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # index, t, data
+        bounces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per pass: i, t, data
         if n:
             before = int(ps.steps[:n].sum()), int(ps.rejected[:n].sum())
             t_start = np.zeros(n)
             t_reached = np.empty(n)
             bounce_count = np.zeros(n, np.int64)
             bounce_t = np.empty((n, BOUNCE_SLOTS))
-            bounce_data = np.empty((n, BOUNCE_SLOTS, 12))
+            bounce_data = np.empty((n, BOUNCE_SLOTS, BOUNCE_FIELDS))
             while True:  # a particle whose rebound record filled up goes on in another pass
                 stepper.advance_kernel(
                     self._kind, self._prm, self._tab, self._g, self._c, self._walls, ps.state,
                     ps.diameter, ps.density, ps.step, ps.error, ps.steps, ps.rejected,
                     ps.rebounds, n, float(dt), t_start, status, event_t, event_state, outcome,
                     guard, t_reached, bounce_count, bounce_t, bounce_data)
-                for i in np.flatnonzero(bounce_count * (t_start < dt)):
-                    k = bounce_count[i]
-                    bounces.append((np.full(k, i), bounce_t[i, :k].copy(),
-                                    bounce_data[i, :k].copy()))
+                recorded = (np.arange(BOUNCE_SLOTS) < bounce_count[:, None]) & \
+                    (t_start < dt)[:, None]  # (n, slots): this pass's rebounds
+                if recorded.any():
+                    bounces.append((np.nonzero(recorded)[0], bounce_t[recorded],
+                                    bounce_data[recorded]))
                 paused = (status == stepper.ALIVE) & (t_start < dt) & (t_reached < dt)
                 if not paused.any():
                     break
@@ -180,12 +182,13 @@ class Simulation:
         return batch
 
     def _events(self, idx, status, event_t, event_state, outcome, guard, bounces) -> EventBatch:
-        """The EventBatch of the fates of particles `idx` and the rebounds (per particle:
-        indices, time offsets, bounce_data rows of stepper._record_bounce), in time order."""
+        """The EventBatch of the fates of particles `idx` and the rebounds (per kernel pass:
+        particle indices, time offsets, bounce_data rows of stepper._record_bounce), in time
+        order."""
         ps, sc = self.particles, self.scenario
         b_idx = np.concatenate([b[0] for b in bounces] or [np.zeros(0, np.int64)])
         b_t = np.concatenate([b[1] for b in bounces] or [np.zeros(0)])
-        b_data = np.concatenate([b[2] for b in bounces] or [np.zeros((0, 12))])
+        b_data = np.concatenate([b[2] for b in bounces] or [np.zeros((0, BOUNCE_FIELDS))])
         k, m = len(idx), len(b_idx)
         who = np.concatenate([idx, b_idx]).astype(np.int64)
         t = np.concatenate([event_t[idx], b_t])
@@ -205,7 +208,7 @@ class Simulation:
             diameter=ps.diameter[who].copy(), density=ps.density[who].copy(),
             label=[ps.labels[j] for j in ps.label[who]], radius=sc.radius, length=sc.length,
             steps=joined(ps.steps[idx], b_data[:, 11].astype(np.int64)),
-            rejected=ps.rejected[who].copy(), boundary=boundary,
+            rejected=joined(ps.rejected[idx], b_data[:, 12].astype(np.int64)), boundary=boundary,
             outcome=joined(outcome[idx], np.full(m, walls.REBOUND, np.int8)),
             guard=joined(guard[idx], np.zeros(m, np.int8)),
             rebounds=count[order],

@@ -576,7 +576,7 @@ def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t
                 t += best
                 _record_bounce(i, which, t, _to_cartesian(fr, e, smp1, best),
                                _to_cartesian(fr, reflected, smp1, best), rebounds, steps,
-                               bounce_count, bounce_t, bounce_data)
+                               rejected, bounce_count, bounce_t, bounce_data)
                 phi = _wrap(_frame_angle(fr, e, best))
                 s = (e[0], 0.0, e[2], reflected[3], reflected[4], reflected[5]) \
                     if form == MERIDIONAL else reflected
@@ -607,19 +607,19 @@ def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t
 
 
 @njit(cache=True)
-def _record_bounce(i, which, t, contact, after, rebounds, steps, bounce_count, bounce_t,
-                   bounce_data):
+def _record_bounce(i, which, t, contact, after, rebounds, steps, rejected, bounce_count,
+                   bounce_t, bounce_data):
     """Particle i's rebound at time offset t (s) into the call's record: bounce_data row =
     chamber-frame state at contact (x m, v m/s), velocity after (m/s, from the state `after`),
-    boundary code, earlier rebounds, accepted steps so far."""
+    boundary code, earlier rebounds, accepted and rejected steps so far."""
     k = bounce_count[i]
     bounce_t[i, k] = t
     for j in range(6):
         bounce_data[i, k, j] = contact[j]
     bounce_data[i, k, 6], bounce_data[i, k, 7], bounce_data[i, k, 8] = after[3], after[4], \
         after[5]
-    bounce_data[i, k, 9], bounce_data[i, k, 10], bounce_data[i, k, 11] = which, rebounds[i], \
-        steps[i]
+    bounce_data[i, k, 9], bounce_data[i, k, 10] = which, rebounds[i]
+    bounce_data[i, k, 11], bounce_data[i, k, 12] = steps[i], rejected[i]
     bounce_count[i] = k + 1
     rebounds[i] += 1
 
