@@ -181,7 +181,9 @@ def test_resimulation_of_a_bag_with_rebounds_is_exact(tmp_path):
 
 def test_a_particle_paused_by_a_full_rebound_record_goes_on_the_same(monkeypatch):
     """A kernel pass records at most BOUNCE_SLOTS rebounds of a particle, then the particle
-    pauses and the next pass goes on from there: the events and states do not depend on it."""
+    pauses and the next pass goes on from there: the same events, at the same times and
+    places to round-off (the pause stores the chamber-frame state, as the end of every
+    advance does, and the meridional form is taken up again from it)."""
     from particle_sim.engine import simulation
 
     def run(slots):
@@ -193,5 +195,10 @@ def test_a_particle_paused_by_a_full_rebound_record_goes_on_the_same(monkeypatch
 
     (one, state_one), (many, state_many) = run(1), run(64)
     assert sum(e['type'] == 'rebound' for e in one) >= 10
-    assert one == many
-    assert np.array_equal(state_one, state_many)
+    assert [(e['id'], e['type'], e.get('boundary')) for e in one] == \
+        [(e['id'], e['type'], e.get('boundary')) for e in many]
+    for a, b in zip(one, many, strict=True):
+        assert a['t'] == pytest.approx(b['t'], rel=1e-12)
+        for key in ('x', 'y', 'z', 'vx', 'vy', 'vz'):
+            assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-12)
+    np.testing.assert_allclose(state_one, state_many, rtol=1e-9, atol=1e-12)

@@ -53,7 +53,8 @@ meridional basis's e_r is the normal): stick and escape end the particle there; 
 reflects it at the last located point inside the wall (within 1e-13 of the step of the
 crossing) and the step goes on from there, with the reflected slip, until the call's end. A
 particle whose rebounds fill the call's record (`bounce_t`, `bounce_data`) pauses there and
-goes on in another call of the kernel (`t_start`), with the same result. A step
+goes on in another call of the kernel (`t_start`), from its chamber-frame state as after any
+call (the same result to round-off; deterministic, so a re-simulation is exact). A step
 whose result is not finite, or whose crossing cannot be put on the boundary (a step far too
 large, carrying the stages out of the chamber or across the axis), is rejected and retried at a
 quarter; a particle rejected `MAX_REJECTIONS` times in a row, or starting with a non-finite
