@@ -12,7 +12,10 @@ from particle_sim.sweeps.spec import load_sweep
 pytestmark = pytest.mark.slow
 
 EVENT_COLUMNS = ['type', 'id', 't', 'x', 'y', 'z', 'r_over_a', 'z_over_a', 'vx', 'vy', 'vz',
-                 'diameter', 'density', 'label', 'steps', 'rejected']
+                 'diameter', 'density', 'label', 'steps', 'rejected',
+                 # a wall contact's (null for the other fates)
+                 'boundary', 'outcome', 'rebounds', 'normal_speed', 'tangential_speed',
+                 'impact_angle', 'kinetic_energy', 'mass', 'guard']
 
 
 @pytest.fixture(scope='module')

@@ -5,9 +5,8 @@ renamed into place only when complete (a reader or a resumed sweep never sees ha
 task run twice, after a worker died, writes the same bytes again). Its rows are the `--events`
 fields of each particle fate (`EventBatch.to_dicts`: type, id, t, x, y, z, r_over_a, z_over_a,
 vx, vy, vz, diameter, density, label, steps, rejected; for a wall contact boundary, outcome,
-rebounds, normal_speed, tangential_speed, impact_angle, kinetic_energy, mass, guard and, for a
-rebound, vx_after, vy_after, vz_after: null where an event has no such field) with `id`
-numbered through the point,
+rebounds, normal_speed, tangential_speed, impact_angle, kinetic_energy, mass and guard, null
+where a fate has no such field; rebounds are not fates) with `id` numbered through the point,
 then `point` and one column per grid key named as the key. The file's key-value metadata holds
 the task's counts (`particle_sim.counts`: injected, every event type, still_live), so a resumed
 sweep rebuilds its summary from the files alone. Read the dataset with
@@ -36,9 +35,7 @@ EVENT_FIELDS = (('type', pa.string()), ('id', pa.int64()), ('t', pa.float64()),
                 ('diameter', pa.float64()), ('density', pa.float64()), ('label', pa.string()),
                 ('steps', pa.int64()), ('rejected', pa.int64()),
                 ('boundary', pa.string()), ('outcome', pa.string()), ('rebounds', pa.int64()),
-                *((name, pa.float64()) for name in IMPACT_FIELDS), ('guard', pa.string()),
-                ('vx_after', pa.float64()), ('vy_after', pa.float64()),
-                ('vz_after', pa.float64()))
+                *((name, pa.float64()) for name in IMPACT_FIELDS), ('guard', pa.string()))
 COUNTS = ('injected', *EVENT_TYPES.values(), 'still_live')
 SUMMARY_COUNTS = ('injected', 'wall_impact', 'headwall', 'exit', 'invalid', 'still_live')
 THRESHOLD_COLUMNS = ('critical_diameter', 'lower', 'upper', 'evaluations')
