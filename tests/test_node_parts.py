@@ -14,9 +14,10 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from particle_sim.engine.events import EventBatch
+from particle_sim.engine.events import NO_OUTCOME, EventBatch
 from particle_sim.engine.simulation import Simulation
 from particle_sim.engine.stepper import EXIT, WALL
+from particle_sim.engine.walls import NO_GUARD, STICK
 from particle_sim.physics.parameters import ParameterError, resolve, scenario
 from particle_sim.recording.bag_writer import BagRecorder
 from particle_sim.recording.mcap_reader import iter_messages
@@ -215,13 +216,17 @@ def test_marker_board_draws_particles_impacts_fates_and_trails() -> None:
     batch = EventBatch(np.array([WALL, EXIT], np.int8), np.array([7, 8], np.uint32),
                        np.zeros(2), np.array([[0.1, 0, 0.2, 0, 0, 0], [0, 0, 0.5, 0, 0, 0]]),
                        np.full(2, 1e-5), np.full(2, 30.0), ['', ''], 0.1, 0.5,
-                       np.ones(2, np.int64), np.zeros(2, np.int64))
+                       np.ones(2, np.int64), np.zeros(2, np.int64),
+                       np.array([WALL, EXIT], np.int8), np.array([STICK, NO_OUTCOME], np.int8),
+                       np.full(2, NO_GUARD, np.int8),
+                       np.zeros(2, np.int64), np.zeros((2, 3)))
     board.events(batch, cap=10)
-    msg = deserialize_message(board.markers(sim.particles, 10, 123), MarkerArray)
+    cells = sim.hot_spots.surface_cells('energy')
+    msg = deserialize_message(board.markers(sim.particles, 10, 123, cells), MarkerArray)
     by_ns = {m.ns: m for m in msg.markers}
     assert len(by_ns['particles'].points) == 2 and len(by_ns['wall_impacts'].points) == 1
     assert len(by_ns['fates'].points) == 2 and by_ns['trails'].points  # 2 particles x 2 lines
     assert all(m.header.frame_id == 'chamber' for m in msg.markers)
     board.clear(trail_length=3)
-    msg = deserialize_message(board.markers(sim.particles, 10, 124), MarkerArray)
+    msg = deserialize_message(board.markers(sim.particles, 10, 124, cells), MarkerArray)
     assert {m.ns: len(m.points) for m in msg.markers}['wall_impacts'] == 0

@@ -2,7 +2,8 @@
 
 Reads the same parameter files as the node (`--params`, `--set NAME=VALUE`), injects every
 `--request` file at t = 0, advances the particles in output intervals and writes what was asked:
-`--events` (JSON lines, one per particle fate: wall_impact, headwall, exit, invalid),
+`--events` (JSON lines, one per event: the fates wall_impact, headwall, exit, invalid, and
+rebounds; wall contacts with their impact record),
 `--trajectories` (CSV `t,id,x,y,z,vx,vy,vz,diameter`, SI, every `--every` s from t = 0), and
 the recordings of the node's `record.*` parameters through the same `RecordingSession`
 (`--mcap PATH`, `--bag DIR` and `--rrd PATH` are shorthands for `--set record.mcap=PATH` and so
@@ -106,6 +107,8 @@ class Outputs:
             for ev in dicts:
                 self.events.write(json.dumps(ev) + '\n')
         self.session.particle_events(self.sim.t, dicts)
+        if batch.contact.any():
+            self.session.hot_spots(self.sim.t, *self.sim.hot_spots.surface_cells('energy'))
 
     def close(self) -> list[str]:
         written = []
@@ -198,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     print(f'simulated {sim.t:.6g} s in {time.perf_counter() - started:.1f} s: '
           f'{counts["injected"]} injected, {counts["wall_impact"]} wall impacts, '
           f'{counts["headwall"]} headwall, {counts["exit"]} exits, {counts["invalid"]} invalid, '
-          f'{left} still live; {describe(counts)}')
+          f'{left} still live, {counts["rebound"]} rebounds; {describe(counts)}')
     steps = np.concatenate([*fate_steps, sim.particles.steps[:left]])
     print(f'tracer steps: {steps.mean() if len(steps) else 0.0:.1f} mean, '
           f'{steps.max() if len(steps) else 0} max per particle; {sim.rejected_steps} rejected '

@@ -4,7 +4,8 @@ Rerun recording (`recording.rerun_recorder`), so both show the same colours and 
 ROS nor Rerun is imported here.
 
 Colour: diameter on a log10 viridis map fixed from 1 um (dark) to 100 um (yellow), so a colour
-means the same size in every frame, every run and every viewer.
+means the same size in every frame, every run and every viewer; the hot-spot maps' impact
+energy on a log10 inferno map over the map's own range.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["D_RANGE", "MAX_TRAILS", "Trails", "chamber_polylines", "diameter_colours",
-           "log_scale", "sample_evenly"]
+           "heat_colours", "log_scale", "sample_evenly"]
 
 D_RANGE = (1e-6, 1e-4)  # m, ends of the colour and size scales
 _VIRIDIS = np.array(
@@ -20,6 +21,11 @@ _VIRIDIS = np.array(
         (68, 1, 84), (71, 44, 122), (59, 81, 139), (44, 113, 142), (33, 144, 141),
         (39, 173, 129), (92, 200, 99), (170, 220, 50), (253, 231, 37),
     ],
+    dtype=float,
+)  # fmt: skip
+_INFERNO = np.array(
+    [(0, 0, 4), (40, 11, 84), (101, 21, 110), (159, 42, 99), (212, 72, 66), (245, 125, 21),
+     (250, 193, 39), (252, 255, 164)],
     dtype=float,
 )  # fmt: skip
 MAX_TRAILS = 200  # particles a trail buffer tracks by default
@@ -32,12 +38,26 @@ def log_scale(diameters: np.ndarray) -> np.ndarray:
     return (np.log10(d) - lo) / (hi - lo)
 
 
+def _palette(fraction: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """RGB (N, 3) uint8 interpolated in `table` (K, 3) at fractions 0..1."""
+    s = np.asarray(fraction, dtype=float) * (len(table) - 1)
+    i = np.minimum(s.astype(int), len(table) - 2)
+    f = (s - i)[:, None]
+    return ((1 - f) * table[i] + f * table[i + 1]).round().astype(np.uint8)
+
+
 def diameter_colours(diameters: np.ndarray) -> np.ndarray:
     """RGB (N, 3) uint8 for diameters (m): viridis on log10 D over D_RANGE (1-100 um)."""
-    s = log_scale(diameters) * (len(_VIRIDIS) - 1)
-    i = np.minimum(s.astype(int), len(_VIRIDIS) - 2)
-    f = (s - i)[:, None]
-    return ((1 - f) * _VIRIDIS[i] + f * _VIRIDIS[i + 1]).round().astype(np.uint8)
+    return _palette(log_scale(diameters), _VIRIDIS)
+
+
+def heat_colours(values: np.ndarray) -> np.ndarray:
+    """RGB (N, 3) uint8 for positive values: inferno on log10 over their own range."""
+    logs = np.log10(np.asarray(values, dtype=float))
+    if len(logs) == 0:
+        return np.zeros((0, 3), np.uint8)
+    span = logs.max() - logs.min()
+    return _palette((logs - logs.min()) / span if span > 0 else np.ones(len(logs)), _INFERNO)
 
 
 def sample_evenly(n: int, cap: int) -> np.ndarray:

@@ -13,6 +13,8 @@ Entities (chamber frame, metres; timeline ``sim_time``, a duration in seconds):
 - ``stats/live``, ``stats/impacts``, ``stats/headwall``: Scalars (counts);
   ``stats/confinement``: the confinement fraction (``engine.confinement``: exits among the
   particles whose fate is known), not logged while no fate is known.
+- ``world/hot_spots``: Points3D, the hot-spot map (engine.hot_spots): the wall bins hit so far
+  on the chamber surface, coloured by impact energy per area (log scale over the map's range).
 
 Point size: a particle's physical radius (0.5-50 um) would be invisible in a 0.1 m chamber, so
 points are drawn with a display radius in UI points that grows with log10(diameter), from 1.5 pt
@@ -47,7 +49,14 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ..engine.confinement import FateTally, confinement_fraction
-from .display import D_RANGE, Trails, chamber_polylines, diameter_colours, log_scale
+from .display import (
+    D_RANGE,
+    Trails,
+    chamber_polylines,
+    diameter_colours,
+    heat_colours,
+    log_scale,
+)
 from .mcap_reader import decode, iter_messages, read_metadata
 from .mcap_writer import RecordingError
 from .point_cloud import cloud_to_arrays
@@ -250,6 +259,17 @@ class RerunRecorder:
         colours = diameter_colours(diameters) if kind == "wall_impact" else _HEADWALL_COLOUR
         self._stream.log(f"world/{CONTACTS[kind]}",
                          rr.Points3D(positions, radii=rr.Radius.ui_points(3.0), colors=colours))
+
+    def log_hot_spots(self, t: float, points: np.ndarray, energy_per_area: np.ndarray) -> None:
+        """The hot-spot map at time t (s): the wall bins hit so far, as points (M, 3) m on
+        the chamber surface coloured by their impact energy per area (J/m^2, log scale)."""
+        if len(points) and self._at(t):  # (AnyValues refuses an empty batch)
+            self._stream.log(
+                "world/hot_spots",
+                rr.Points3D(np.asarray(points, dtype=np.float32).reshape(-1, 3),
+                            radii=rr.Radius.ui_points(5.0), colors=heat_colours(energy_per_area)),
+                rr.AnyValues(energy_per_area=np.asarray(energy_per_area, dtype=float)),
+            )
 
     def log_scalars(self, t: float, live: int, tally: Mapping[str, int]) -> None:
         """Time-series values at time t (s): the live count and, from ``tally`` (particles by

@@ -222,6 +222,12 @@ class RecordingSession:
                 self.rrd.log_contacts(t, kind, np.array([[e['x'], e['y'], e['z']] for e in hits]),
                                       np.array([e['diameter'] for e in hits]))
 
+    def hot_spots(self, t: float, points: np.ndarray, energy_per_area: np.ndarray) -> None:
+        """The hot-spot map at t (s), into the .rrd: the wall cells hit so far, points (k, 3) m,
+        impact energy per area (k,) J/m^2 (engine.hot_spots)."""
+        if self.rrd is not None:
+            self.rrd.log_hot_spots(t, points, energy_per_area)
+
     def frame(self, t: float, state: np.ndarray, diameter: np.ndarray, ids: np.ndarray) -> None:
         """The live particles at t (s): state (6, n) SI, diameter (n,) m, ids (n,), sorted.
         The cloud and /clock are published; the recorded cloud and the .rrd thinned."""

@@ -1,5 +1,6 @@
-"""What `~/markers` draws (no ROS): live particle spheres, trails, wall impacts and the fates
-of the last FATE_MARKER_S seconds, as the CDR bytes of one MarkerArray (`messages`)."""
+"""What `~/markers` draws (no ROS): live particle spheres, trails, wall impacts, the fates of
+the last FATE_MARKER_S seconds and the hot-spot map, as the CDR bytes of one MarkerArray
+(`messages`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import time
 
 import numpy as np
 
-from ..engine.events import EventBatch
+from ..engine.events import REBOUND_EVENT, EventBatch
 from ..engine.particles import ParticleSet
 from ..engine.stepper import INVALID, WALL
 from ..recording.display import Trails
@@ -38,8 +39,9 @@ class MarkerBoard:
         self.trails.update(ps.ids[:ps.n], ps.state[:3, :ps.n])
 
     def events(self, batch: EventBatch, cap: int) -> None:
-        """The fates of an advance; the newest `cap` wall impacts are kept."""
-        ended = batch.kind != INVALID
+        """The fates of an advance (not its rebounds); the newest `cap` wall impacts are
+        kept."""
+        ended = (batch.kind != INVALID) & (batch.kind != REBOUND_EVENT)
         if ended.any():
             self._fates.append((time.monotonic(), batch.state[ended, :3], batch.diameter[ended]))
         wall = batch.kind == WALL
@@ -48,8 +50,10 @@ class MarkerBoard:
             self._impact_diameters = np.concatenate(
                 [self._impact_diameters, batch.diameter[wall]])[-cap:]
 
-    def markers(self, ps: ParticleSet, cap: int, stamp_ns: int) -> bytes:
-        """The MarkerArray now: at most `cap` spheres per namespace."""
+    def markers(self, ps: ParticleSet, cap: int, stamp_ns: int,
+                hot_spots: tuple[np.ndarray, np.ndarray]) -> bytes:
+        """The MarkerArray now: at most `cap` spheres per namespace, and the hot-spot map's
+        cells (points (k, 3) m, impact energy per area (k,) J/m^2)."""
         now = time.monotonic()
         self._fates = [f for f in self._fates if now - f[0] <= FATE_MARKER_S]
         ended = [f[1] for f in self._fates] or [np.zeros((0, 3))]
@@ -59,7 +63,8 @@ class MarkerBoard:
                  messages.sphere_list('wall_impacts', self._impacts, self._impact_diameters,
                                       cap, self.radius),
                  messages.sphere_list('fates', np.concatenate(ended), np.concatenate(ended_d),
-                                      cap, self.radius)]
+                                      cap, self.radius),
+                 messages.hot_spot_cubes(*hot_spots, self.radius)]
         if self.trails.length > 1:
             specs.append(messages.trail_marker(self.trails, self.radius))
         return messages.marker_array(specs, stamp_ns, self.frame_id)

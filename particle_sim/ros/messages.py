@@ -14,6 +14,9 @@ Display choices (markers are for eyes; the cloud carries the physics):
   `display.MAX_TRAILS` particles (50-point trails of 5000 would be 12 MB per message).
 - Wall impacts: one SPHERE_LIST (ns 'wall_impacts', id 0) of the most recent impacts, capped at
   `markers.max_particles`.
+- Hot spots: one CUBE_LIST (ns 'hot_spots', id 0) of the wall bins hit so far (the node's
+  hot-spot map, engine.hot_spots), on the chamber surface, coloured by impact energy per area
+  (log scale over the map's range).
 - Chamber (`~/chamber`, latched): the wireframe of `display.chamber_polylines` as one LINE_LIST
   (ns 'chamber', id 0), preceded by a DELETEALL so the latched array also clears a viewer after
   a reset.
@@ -27,13 +30,20 @@ from typing import Any
 import numpy as np
 
 from ..recording.cdr import CdrWriter
-from ..recording.display import Trails, chamber_polylines, diameter_colours, sample_evenly
+from ..recording.display import (
+    Trails,
+    chamber_polylines,
+    diameter_colours,
+    heat_colours,
+    sample_evenly,
+)
 from ..recording.point_cloud import CloudError, cloud_to_arrays
 
 # visualization_msgs/Marker types and actions
-LINE_LIST, SPHERE_LIST = 5, 7
+LINE_LIST, CUBE_LIST, SPHERE_LIST = 5, 6, 7
 ADD, DELETEALL = 0, 3
 SPHERE_SCALE = 0.02  # sphere diameter / chamber radius
+HOT_SPOT_SCALE = 0.04  # hot-spot cube edge / chamber radius
 _IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 
 
@@ -166,6 +176,15 @@ def sphere_list(ns: str, positions: np.ndarray, diameters: np.ndarray, cap: int,
     size = SPHERE_SCALE * radius
     return MarkerSpec(ns, SPHERE_LIST, positions[idx], (size, size, size),
                       colors=_rgba(diameters[idx]))
+
+
+def hot_spot_cubes(points: np.ndarray, energy_per_area: np.ndarray, radius: float
+                   ) -> MarkerSpec:
+    """A CUBE_LIST of hot-spot bins at points (k, 3) m coloured by energy per area (J/m^2)."""
+    size = HOT_SPOT_SCALE * radius
+    colors = np.ones((len(points), 4), np.float32)
+    colors[:, :3] = heat_colours(energy_per_area) / 255.0
+    return MarkerSpec('hot_spots', CUBE_LIST, points, (size, size, size), colors=colors)
 
 
 def _segments(polyline: np.ndarray) -> np.ndarray:

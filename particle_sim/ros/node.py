@@ -206,8 +206,10 @@ class ParticleSimNode(Node):
         self.board.frame(ps)
         wall = time.monotonic()
         if self._markers_due.keep(wall, sc['markers.rate']):
+            hot_spots = sim.hot_spots.surface_cells('energy')
             self.session.send('markers', self.board.markers(
-                ps, sc['markers.max_particles'], stamp))
+                ps, sc['markers.max_particles'], stamp, hot_spots))
+            self.session.hot_spots(sim.t, *hot_spots)
         if self._diagnostics_due.keep(wall, 1.0 / DIAGNOSTICS_PERIOD):
             self._publish_diagnostics(stamp)
         self.pacer.end(wall)
