@@ -42,7 +42,7 @@ def test_sigint_during_the_compile_stops_the_node(colcon_install, ros_env, tmp_p
     on the quiet machine): the notice comes first, and SIGINT 5 s into the compile ends it
     within 2 s."""
     proc = start_node(colcon_install, dict(ros_env, NUMBA_CACHE_DIR=str(tmp_path / 'cache')))
-    deadline = time.monotonic() + 120.0
+    deadline = time.monotonic() + 300.0  # its imports alone took 70 s at load average 22
     while COMPILING not in proc.output() and time.monotonic() < deadline:
         assert proc.poll() is None, proc.output()
         time.sleep(0.05)
