@@ -9,6 +9,7 @@ import time
 
 import pytest
 from conftest import REPO, domain_id_for, install_env
+from ros_client import NodeProcess
 
 from particle_sim.recording.mcap_reader import is_complete, iter_messages
 from particle_sim.recording.resimulate import resimulate
@@ -23,16 +24,16 @@ def test_sigterm_closes_the_recordings(colcon_install, ros_env, tmp_path):
     mcap, rrd = tmp_path / 'run.mcap', tmp_path / 'run.rrd'
     env = dict(install_env(colcon_install, ros_env),
                ROS_DOMAIN_ID=str(domain_id_for(__name__, offset=50)))
-    proc = subprocess.Popen(
+    proc = NodeProcess(
         [str(exe), '--ros-args', '--params-file', str(REPO / 'msg_configs/srm_reference.yaml'),
-         '-p', f'record.mcap:={mcap}', '-p', f'record.rrd:={rrd}'],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 30
-    while not (mcap.exists() and mcap.stat().st_size > 0) and time.monotonic() < deadline:
+         '-p', f'record.mcap:={mcap}', '-p', f'record.rrd:={rrd}'], env=env)
+    deadline = time.monotonic() + 300  # up and spinning: its last start-up line
+    while 'chamber a =' not in proc.output() and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.output()
         time.sleep(0.1)
     time.sleep(1.5)
     proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=20)
+    out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, out
     assert 'Traceback' not in out
     assert is_complete(mcap) and rrd.stat().st_size > 0

@@ -670,11 +670,13 @@ def main(args: list[str] | None = None, startup: StartUp | None = None) -> None:
     rclpy's handler also calls the Python handler it replaced: Python's default for SIGINT
     raises KeyboardInterrupt at whatever line runs, e.g. between publishing an event and
     recording it (the bag would lack a message a subscriber saw), so once the node spins that
-    handler does nothing and the shutdown arrives only through rclpy, at a call into it. During
-    the start it ends the process (`StartUp`, installed by `node_start.main` before the
-    imports): a compiling tracer makes no call into rclpy for a minute. A compilation (numba's
-    cache lacks the kernels) is announced before it starts.
+    handler does nothing and the shutdown arrives only through rclpy, at a call into it. Until
+    the tracer is compiled (or loaded from numba's cache: `engine.warm_up`, before the node and
+    its recorders exist) it ends the process (`StartUp`, installed by `node_start.main` before
+    the imports): a compiling tracer makes no call into rclpy for a minute. A compilation is
+    announced before it starts.
     """
+    from ..engine.warm_up import warm_up
     from ..kernel_cache import compile_notice
 
     if startup is None:
@@ -684,8 +686,9 @@ def main(args: list[str] | None = None, startup: StartUp | None = None) -> None:
     try:
         rclpy.init(args=args)
         with compile_notice(_announce_compile):
-            node = ParticleSimNode()
+            warm_up()
         startup.started()
+        node = ParticleSimNode()
         rclpy.spin(node)
     except ExternalShutdownException:
         pass
@@ -696,9 +699,10 @@ def main(args: list[str] | None = None, startup: StartUp | None = None) -> None:
         rclpy.logging.get_logger('particle_sim').fatal(f'cannot record: {exc}')
         raise SystemExit(2) from None
     except Exception:
-        # A signal shuts the context down under a running callback, whose next publish then
-        # raises (RCLError: context is invalid): that is the ordinary end, not a failure.
-        if node is None or rclpy.ok():
+        # A signal shuts the context down under a running callback (or the node's
+        # construction), whose next call into rclpy then raises (RCLError: context is
+        # invalid): that is the ordinary end, not a failure.
+        if rclpy.ok():
             raise
     finally:
         startup.started()

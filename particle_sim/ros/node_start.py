@@ -3,10 +3,11 @@
 The node takes seconds to import (rclpy, numpy, numba: 2 s quiet, over 9 s on a loaded 2-core
 machine) and, when numba's cache lacks the tracer, a minute to compile it, all in the main
 thread and without a call into rclpy. So this module imports nothing heavy: it installs
-`StartUp` as the SIGINT and SIGTERM handler, then imports and runs `node.main`. Until the node
-spins, a signal ends the process on the spot (`os._exit`: nothing is recorded yet, and
-unwinding a compile and tearing the interpreter down took 2 s on a busy machine); from then on
-the handler does nothing and the shutdown goes through rclpy (`node.main`).
+`StartUp` as the SIGINT and SIGTERM handler, then imports and runs `node.main`. Until the tracer
+is ready, a signal ends the process on the spot (`os._exit`: no node and no recording exist
+yet, and unwinding a compile and tearing the interpreter down took 2 s on a busy machine); from
+then on the handler does nothing and the shutdown goes through rclpy (`node.main`), which
+closes the recordings.
 
 It also fixes glibc's mmap threshold (`fix_mmap_threshold`), which keeps the node's resident
 memory flat over hours.
@@ -24,7 +25,7 @@ MMAP_THRESHOLD = 128 * 1024  # bytes: glibc's initial value, kept
 
 
 class StartUp:
-    """SIGINT's and SIGTERM's Python handler: exits while the node starts, idle afterwards."""
+    """SIGINT's and SIGTERM's Python handler: exits until `started`, idle afterwards."""
 
     def __init__(self) -> None:
         self.starting = True
