@@ -238,8 +238,8 @@ def _wait_for_node(node, publisher, proc: subprocess.Popen, limit: float) -> boo
             return False
         if now >= next_report:
             next_report = now + WAIT_REPORT_S
-            print(f'waiting for the node: {now - start:.0f} s (its first start compiles the '
-                  'tracer)', flush=True)
+            print(f'waiting for the node: {now - start:.0f} s (it imports and loads the '
+                  'tracer; it says so when it has to compile it)', flush=True)
         rclpy.spin_once(node, timeout_sec=0.1)
     print(f'the node is up after {time.monotonic() - start:.1f} s', flush=True)
     return True
