@@ -252,7 +252,8 @@ def test_a_full_queue_sheds_requests_and_says_so(ros_env):
     from rclpy.parameter import Parameter
     from std_msgs.msg import String
 
-    from particle_sim.ros.node import MAX_QUEUED_REQUESTS, ParticleSimNode
+    from particle_sim.ros.intake import MAX_QUEUED_REQUESTS
+    from particle_sim.ros.node import ParticleSimNode
 
     context = rclpy.Context()  # this module's client holds the default one
     rclpy.init(context=context)
@@ -267,10 +268,11 @@ def test_a_full_queue_sheds_requests_and_says_so(ros_env):
         extra = 7
         for _ in range(MAX_QUEUED_REQUESTS + extra):
             node._on_inject(String(data=VALID))
-        assert node.counts['received'] == MAX_QUEUED_REQUESTS + extra
-        assert node.counts['dropped'] == extra
+        assert node.intake.counts['received'] == MAX_QUEUED_REQUESTS + extra
+        assert node.intake.counts['dropped'] == extra
         deadline = time.monotonic() + 60.0
-        while node._pub_diagnostics.get_subscription_count() == 0 and time.monotonic() < deadline:
+        while (node._pubs['diagnostics'].get_subscription_count() == 0
+               and time.monotonic() < deadline):
             executor.spin_once(timeout_sec=0.1)
         node._publish_diagnostics(0)  # once: `shedding` says whether drops came since the last
         while not reports and time.monotonic() < deadline:
