@@ -1,7 +1,9 @@
-"""Ensemble benchmark (SPEC §7, issue 9 point 6): time to an accurate answer beside the peers.
+"""Ensemble benchmark (SPEC §7, issue 9 point 6, issue 16 point 7): time to an accurate answer
+beside two sets of peers, the Cartesian particle ODE and our own meridional formulation.
 
     .venv-bench/bin/python bench/ensemble.py [--n 10000] [--cases a-drag,a-all,b-drag,b-all]
-        [--peer-budget 300] [--json]        (make bench; smoke test: --n 500 --quick)
+        [--runs 0.01s,fate] [--forms cartesian,meridional] [--peer-budget 300] [--json]
+        (make bench; smoke test: --n 500 --quick)
 
 N bidirectional-vortex particles (msg_configs/bv_thesis.yaml: SRM gas rho_f = 0.3 kg/m^3, wall at
 r/a = 0.99, density ratio 100) start from the same states in every solver: r/a uniform in area
@@ -9,45 +11,54 @@ in [0.05, 0.9], theta uniform, z/a uniform in [0.01, 2], the gas velocity, and d
 log-uniform in the band, (a) 10-50 um or (b) 1-50 um (one uniform draw per particle mapped to
 either band), from a fixed seed. Forces: 'drag' is Schiller-Naumann drag alone, 'all' adds Faxen,
 virtual mass, pressure gradient, Saffman and gravity (-9.81 m/s^2 along z). Each case runs to
-t = 0.01 s and to the fate (wall, headwall, exit; at most 0.5 s simulated).
+t = 0.01 s ('0.01s') and to the fate ('fate': wall, headwall, exit; at most 0.5 s simulated).
 
 Accuracy: a sample of particles stratified by diameter (the smallest and the largest included)
-is integrated by `engine.reference.reference_trajectory` (scipy Radau, independent right-hand
-side, terminal boundary events) at `--ref-rtol`, and once more at ten times that rtol, whose
-largest difference is reported as the reference's own uncertainty. A solver's error is the
-largest |x - x_ref| / a over the sample at t = 0.01 s (or at the fate, if earlier) and at the
-fate event (or at 0.5 s, if the particle is still alive), with the largest fate-time difference
-and the fate-type mismatches beside it.
+is integrated by `engine.reference.reference_trajectory(form='meridional')` (scipy Radau on the
+cylindrical equations, independent right-hand side, terminal boundary events) at `--ref-rtol`,
+and once more at ten times that rtol, whose largest difference is reported as the reference's
+own uncertainty; the Cartesian Radau at ten times that rtol to 0.01 s is reported beside it (a
+check of the meridional reference against the other form). A solver's error is the largest
+|x - x_ref| / a over the sample at t = 0.01 s (or at the fate, if earlier) and at the fate event
+(or at 0.5 s, if the particle is still alive), with the largest fate-time difference and the
+fate-type mismatches beside it.
 
 Solvers, on the same initial states:
 
-- ours: `Simulation.advance` (the error-controlled exponential integrator) at the default
-  `tolerance` and at the others of `--tolerances`, all N particles, wall time of the `advance`
-  calls (after `warm_up`), in calls of 0.01 s until no particle is left or the end time.
-  Steps per particle from the simulation's accepted-step counter.
+- ours: `Simulation.advance` (the error-controlled exponential integrator in the meridional
+  plane) at the default `tolerance` and at the others of `--tolerances`, all N particles, wall
+  time of the `advance` calls (after `warm_up`), in calls of 0.01 s until no particle is left
+  or the end time. Steps per particle from the simulation's accepted-step counter.
 - diffrax (JAX on CPU, float64): the flow (regularised BV profiles, their s-derivatives and the
   Cartesian gradient and Laplacian, as `flows`) and the forces (`physics.forces`) written in
-  jax.numpy on the nondimensional state (x/a, v/U, t U/a), checked against `sim.gas_sample` and
-  `reference._derivative` before use; drag-only cases compile a drag-only right-hand side.
+  jax.numpy, in two forms (`--forms`): 'cartesian', y = (x, v) / (a, U), and 'meridional',
+  y = (r/a, theta, z/a, v_r/U, v_theta/U, v_z/U) with theta' = v_theta / r, r'' = a_r +
+  v_theta^2 / r, v_theta' = a_theta - v_r v_theta / r, the forces sampled at (r, 0, z) (by
+  axisymmetry the local-basis sample) and gravity turned by -theta; time t U/a. Both are checked
+  before use against `sim.gas_sample`, `reference._derivative` and
+  `reference._meridional_derivative`; drag-only cases compile a drag-only right-hand side.
   `jax.vmap` of `diffeqsolve` over particles in batches of `--jax-batch`, Tsit5 for (a),
   Kvaerno5 (its default root finder) for (b), `PIDController(rtol, atol=rtol)` (diffrax's
-  default coefficients), dt0 chosen by diffrax, the boundaries as a terminal `diffrax.Event`
-  located by Newton's method on the dense output. Compile time (per solver, force set and batch
-  shape) is reported apart, not in the wall time. Once the batches have taken `--peer-budget`
-  seconds the rest are not run and the time is scaled linearly to N: the particles are in random
-  order, so this estimates the full run in such batches (a single vmap over all N would cost
-  more: a vmapped solve runs until its slowest particle is done).
+  default coefficients; theta's atol is rtol rad), dt0 chosen by diffrax, the boundaries as a
+  terminal `diffrax.Event` located by Newton's method on the dense output. Compile time (per
+  solver, form, force set and batch shape) is reported apart, not in the wall time. Once the
+  batches have taken `--peer-budget` seconds the rest are not run and the time is scaled
+  linearly to N: the particles are in random order, so this estimates the full run in such
+  batches (a single vmap over all N would cost more: a vmapped solve runs until its slowest
+  particle is done).
 - solve_ivp: `scipy.integrate.solve_ivp` DOP853 and Radau, one particle at a time on the
-  sample, the reference's right-hand side (`reference._derivative`, a compiled function: about
-  20 us a call) and its boundary events, atol = rtol (a, U), mean wall time per particle scaled
-  to N (the sample is spread evenly over log D, as the population is); steps are the accepted
-  ones (len(sol.t) - 1), nfev beside them.
+  sample, through `reference_trajectory` in either form (compiled right-hand sides: about 20 us
+  a call) and its boundary events, atol = rtol (a, U; theta rtol rad), mean wall time per
+  particle scaled to N (the sample is spread evenly over log D, as the population is); steps
+  are the accepted ones (len(sol.t) - 1), nfev beside them.
 
 Each peer's rtol comes from a ladder on the sample: decades, the first just above our error (at
 the default tolerance), looser while the error stays at or below ours and tighter until it
 gets there, then half a decade looser if that still meets it; the loosest that matches is timed
-on all N. Ratios are peer wall time over ours at the default tolerance; the target is >= 50 at
-equal or better accuracy, with our steps per particle no more than DOP853's.
+on all N. Ratios are peer wall time over ours at the default tolerance. Targets (issue 16 point
+7), at equal or better accuracy: >= 50x every Cartesian peer, and against diffrax in the
+meridional form >= 10x Tsit5 on (a), >= 200x Kvaerno5 on (b) (meridional solve_ivp: reported,
+no target); our steps per particle no more than Cartesian DOP853's.
 
 `--json` prints one JSON object on the last line with every figure.
 """
@@ -74,7 +85,13 @@ import numpy as np
 import optimistix as optx
 
 from particle_sim.engine.events import EVENT_TYPES
-from particle_sim.engine.reference import _derivative, reference_trajectory
+from particle_sim.engine.reference import (
+    _derivative,
+    _meridional_derivative,
+    _to_cartesian,
+    _to_meridional,
+    reference_trajectory,
+)
 from particle_sim.engine.simulation import Simulation
 from particle_sim.flows.bidirectional_vortex import (
     _COSH_SQRT,
@@ -101,7 +118,9 @@ FATE_CAP = 0.5  # s simulated at most in the runs to the fate (default of --fate
 CHUNK = 0.01  # s per advance call of our runs
 DENSITY_RATIO = 100.0
 MAX_STEPS = 1 << 22  # diffrax's cap on steps per particle
-TARGET_RATIO = 50.0
+FORMS = ('cartesian', 'meridional')
+TARGET_RATIO = 50.0  # over every Cartesian peer
+MERIDIONAL_TARGETS = {'Tsit5': 10.0, 'Kvaerno5': 200.0}  # over diffrax in our formulation
 LOOSEST, TIGHTEST = -1, -12  # decades of the peers' rtol ladder
 RUNS = ('0.01s', 'fate')
 
@@ -197,16 +216,16 @@ def compare(ends: Ends, ref: Ends, a: float) -> dict:
 
 # -- reference -------------------------------------------------------------------------------
 
-def reference_ends(sc: Scenario, p: Particles, rtol: float, cap: float
-                   ) -> tuple[dict[str, Ends], float]:
-    """Radau reference of every particle of p to HORIZON and to its fate (or cap, s); and its
-    wall time (s)."""
+def reference_ends(sc: Scenario, p: Particles, rtol: float, cap: float,
+                   form: str = 'meridional') -> tuple[dict[str, Ends], float]:
+    """Radau reference (in `form`) of every particle of p to HORIZON and to its fate (or cap,
+    s); and its wall time (s)."""
     sim = Simulation(sc)
     short, fate = [], []
     t0 = time.perf_counter()
     for i in range(len(p)):
         ref = reference_trajectory(sim, p.position[i], p.velocity[i], p.diameter[i],
-                                   p.density[i], cap, times=[HORIZON], rtol=rtol)
+                                   p.density[i], cap, times=[HORIZON], rtol=rtol, form=form)
         fate.append((ref.t_fate, ref.state_fate[:3], ref.fate))
         if len(ref.t):  # alive at HORIZON
             short.append((HORIZON, ref.state[0, :3], 'alive'))
@@ -334,27 +353,32 @@ def _safe_sqrt(x):
 
 
 class JaxModel:
-    """The particle ODE of a BV scenario in jax.numpy, nondimensional: y = (x/a, v/U),
-    time t U/a. Per-particle arguments: `coef` (6,), `particle_coefficients` (SI), and the
-    wall radius / a; `c` the scenario's force constants. `full` (static) selects every force;
-    without it the model is drag alone and XLA drops the unused gradient and Laplacian."""
+    """The particle ODE of a BV scenario in jax.numpy, nondimensional (lengths by a, speeds by
+    U, time t U/a), in either form: 'cartesian', y = (x, y, z, v_x, v_y, v_z), or
+    'meridional', y = (r, theta, z, v_r, v_theta, v_z) with theta' = v_theta / r and the
+    centrifugal and Coriolis terms (thesis Table 2-2, as `reference._meridional_derivative`).
+    Per-particle arguments: `coef` (6,), `particle_coefficients` (SI), and the wall radius / a;
+    `c` the scenario's force constants. `full` (static) selects every force; without it the
+    model is drag alone and XLA drops the unused gradient and Laplacian."""
 
     def __init__(self, sc: Scenario):
         p = sc.params
         self.kappa, self.vortex_reynolds = p['bv.kappa'], p['bv.vortex_reynolds']
         self.a, self.u = sc.radius, sc.velocity_scale
         self.length = sc.length_ratio
-        self._compiled: dict[tuple[str, bool, int], object] = {}
+        self._compiled: dict[tuple[str, str, bool, int], object] = {}
         self.compile_s: dict[str, float] = {}
 
-    def acceleration(self, y, coef, c, full: bool):
-        """dv/dt (3,) m/s^2 of the state y (6,) nondimensional: drag (Schiller-Naumann if
-        c says so) and, if full, Faxen, virtual mass, pressure gradient, Saffman and gravity
-        (as `physics.forces`)."""
+    def acceleration(self, point, vel_p, gravity, coef, c, full: bool):
+        """dv/dt (3,) m/s^2 at a nondimensional point (3,) and particle velocity vel_p (3,)
+        / U, in the Cartesian basis of the point; `gravity` (3,) m/s^2 in that basis: drag
+        (Schiller-Naumann if c says so) and, if full, Faxen, virtual mass, pressure gradient,
+        Saffman and gravity (as `physics.forces`). At (r, 0, z) the Cartesian basis is the
+        local cylindrical one, so this is also the meridional form's acceleration."""
         a, u = self.a, self.u
-        vel, grad, lap = bv_sample_jax(y[:3], self.kappa, self.vortex_reynolds)
+        vel, grad, lap = bv_sample_jax(point, self.kappa, self.vortex_reynolds)
         vel, grad, lap = vel * u, grad * (u / a), lap * (u / (a * a))
-        slip = vel - y[3:] * u
+        slip = vel - vel_p * u
         re = coef[1] * _safe_sqrt(jnp.dot(slip, slip))
         f = 1.0 + c[forces.SCHILLER] * 0.15 * jnp.where(re > 0.0, jnp.where(re > 0.0, re, 1.0)
                                                         ** 0.687, 0.0)
@@ -365,18 +389,35 @@ class JaxModel:
         root = _safe_sqrt(_safe_sqrt(jnp.dot(omega, omega)))
         lift = jnp.where(root > 0.0, coef[5] / jnp.where(root > 0.0, root, 1.0), 0.0)
         return (coef[0] * f * slip + coef[2] * lap + coef[3] * (grad @ vel)
-                + coef[4] * c[forces.GX:forces.GZ + 1] + lift * jnp.cross(slip, omega))
+                + coef[4] * gravity + lift * jnp.cross(slip, omega))
 
-    def rhs(self, _t, y, args, full: bool):
+    def rhs_cartesian(self, _t, y, args, full: bool):
+        """y' of the Cartesian form, nondimensional."""
         coef, _r_wall, c = args
-        return jnp.concatenate([y[3:], self.acceleration(y, coef, c, full)
-                                * (self.a / self.u**2)])
+        acc = self.acceleration(y[:3], y[3:], c[forces.GX:forces.GZ + 1], coef, c, full)
+        return jnp.concatenate([y[3:], acc * (self.a / self.u**2)])
 
-    def _solve_one(self, solver_name: str, full: bool, y0, coef, r_wall, c, rtol, t1):
+    def rhs_meridional(self, _t, y, args, full: bool):
+        """y' of the meridional form, nondimensional: the forces sampled at (r, 0, z) (the
+        local basis, by axisymmetry), gravity turned by -theta, the frame terms added."""
+        coef, _r_wall, c = args
+        r, theta, z, vr, vt, vz = (y[k] for k in range(6))
+        ct, st = jnp.cos(theta), jnp.sin(theta)
+        gx, gy, gz = c[forces.GX], c[forces.GY], c[forces.GZ]
+        gravity = jnp.stack([gx * ct + gy * st, gy * ct - gx * st, gz])
+        acc = self.acceleration(jnp.stack([r, jnp.zeros_like(r), z]), y[3:], gravity, coef, c,
+                                full) * (self.a / self.u**2)
+        return jnp.stack([vr, vt / r, vz, acc[0] + vt * vt / r, acc[1] - vr * vt / r, acc[2]])
+
+    def _solve_one(self, solver_name: str, form: str, full: bool, y0, coef, r_wall, c, rtol,
+                   t1):
         length = self.length
+        meridional = form == 'meridional'
 
         # diffrax calls these with keywords t, y, args and more
         def wall(t, y, args, **kwargs):
+            if meridional:
+                return y[0] / args[1] - 1.0
             return (y[0] * y[0] + y[1] * y[1]) / (args[1] * args[1]) - 1.0
 
         def headwall(t, y, args, **kwargs):
@@ -387,8 +428,9 @@ class JaxModel:
 
         event = diffrax.Event((wall, headwall, exit_plane),
                               root_finder=optx.Newton(rtol=1e-12, atol=1e-12), direction=True)
+        rhs = self.rhs_meridional if meridional else self.rhs_cartesian
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(partial(self.rhs, full=full)), getattr(diffrax, solver_name)(),
+            diffrax.ODETerm(partial(rhs, full=full)), getattr(diffrax, solver_name)(),
             0.0, t1, None, y0,
             args=(coef, r_wall, c), stepsize_controller=diffrax.PIDController(rtol=rtol,
                                                                               atol=rtol),
@@ -398,23 +440,25 @@ class JaxModel:
         return (sol.ts[-1], sol.ys[-1], jnp.stack(sol.event_mask), good,
                 sol.stats['num_accepted_steps'], sol.stats['num_rejected_steps'])
 
-    def _solver(self, solver_name: str, full: bool, args: tuple):
-        """The jitted vmapped solve for this solver, force set and batch shape, compiled on
-        first use."""
-        key = (solver_name, full, args[0].shape[0])
+    def _solver(self, solver_name: str, form: str, full: bool, args: tuple):
+        """The jitted vmapped solve for this solver, form, force set and batch shape, compiled
+        on first use."""
+        key = (solver_name, form, full, args[0].shape[0])
         if key not in self._compiled:
-            fn = jax.jit(jax.vmap(partial(self._solve_one, solver_name, full),
+            fn = jax.jit(jax.vmap(partial(self._solve_one, solver_name, form, full),
                                   in_axes=(0, 0, 0, None, None, None)))
             t0 = time.perf_counter()
             self._compiled[key] = fn.lower(*args).compile()
-            name = f'{solver_name} {"all" if full else "drag"} batch {key[2]}'
+            name = f'{solver_name} {form} {"all" if full else "drag"} batch {key[3]}'
             self.compile_s[name] = time.perf_counter() - t0
         return self._compiled[key]
 
-    def inputs(self, sc: Scenario, p: Particles) -> tuple:
-        """Nondimensional initial states, per-particle coefficients and wall radii."""
+    def inputs(self, sc: Scenario, p: Particles, form: str = 'cartesian') -> tuple:
+        """Nondimensional initial states in `form`, per-particle coefficients and wall radii."""
         c = forces.force_constants(sc)
         y0 = np.hstack([p.position / self.a, p.velocity / self.u])
+        if form == 'meridional':
+            y0 = np.array([_to_meridional(y) for y in y0])
         coef = np.array([particle_coefficients(d, rho, c) for d, rho in zip(p.diameter,
                                                                               p.density,
                                                                               strict=True)])
@@ -422,11 +466,11 @@ class JaxModel:
                   - float(sc['wall_contact'] == 'surface') * 0.5 * p.diameter) / self.a
         return y0, coef, r_wall, c
 
-    def solve(self, solver_name: str, sc: Scenario, p: Particles, rtol: float, t_end: float,
-              batch: int, budget: float) -> dict:
-        """vmapped diffeqsolve in batches of `batch` particles (the last one padded) until all
-        are done or `budget` s is spent; wall time excludes compilation."""
-        y0, coef, r_wall, c = self.inputs(sc, p)
+    def solve(self, solver_name: str, form: str, sc: Scenario, p: Particles, rtol: float,
+              t_end: float, batch: int, budget: float) -> dict:
+        """vmapped diffeqsolve in `form` in batches of `batch` particles (the last one padded)
+        until all are done or `budget` s is spent; wall time excludes compilation."""
+        y0, coef, r_wall, c = self.inputs(sc, p, form)
         n = len(p)
         batch = min(batch, n)
         t1 = t_end * self.u / self.a
@@ -435,7 +479,7 @@ class JaxModel:
             idx = np.arange(done, done + batch) % n  # the last batch wraps round (padding)
             args = (jnp.asarray(y0[idx]), jnp.asarray(coef[idx]), jnp.asarray(r_wall[idx]),
                     jnp.asarray(c), jnp.asarray(rtol), jnp.asarray(t1))
-            fn = self._solver(solver_name, full_forces(sc), args)
+            fn = self._solver(solver_name, form, full_forces(sc), args)
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(*args))
             wall += time.perf_counter() - t0
@@ -445,6 +489,8 @@ class JaxModel:
         t, ys, mask, good, acc, rej = (np.concatenate(col) for col in zip(*outs, strict=True))
         names = np.array(['wall_impact', 'headwall', 'exit'])
         fate = np.where(mask.any(axis=1), names[np.argmax(mask, axis=1)], 'alive')
+        if form == 'meridional':
+            ys = _to_cartesian(ys)
         return {'wall_s': wall * n / done, 'measured_particles': done, 'measured_wall_s': wall,
                 'ends': Ends(t * self.a / self.u, ys[:, :3] * self.a, fate),
                 'steps_per_particle': float(acc.mean()),
@@ -452,8 +498,12 @@ class JaxModel:
                 'failed': int(np.count_nonzero(~good))}
 
     def check(self, sc: Scenario, p: Particles) -> dict:
-        """Largest differences from the package: gas sample (relative to the largest
-        magnitude of each quantity) and dv/dt at slipping states (relative), for p."""
+        """Largest differences from the package, for p: the gas sample (relative to the
+        largest magnitude of each quantity), dv/dt of the Cartesian form at slipping states
+        against `reference._derivative`, and the meridional form's whole y' against
+        `reference._meridional_derivative` at the same states (relative; theta' weighted by
+        r, the position it moves), with the scenario's gravity and with gravity tilted off the
+        axis."""
         sim = Simulation(sc)
         pts = p.position / self.a
         sample = jax.jit(jax.vmap(partial(bv_sample_jax, kappa=self.kappa,
@@ -466,28 +516,53 @@ class JaxModel:
         y0, coef, _r, c = self.inputs(sc, p)
         rng = np.random.default_rng(1)
         y0[:, 3:] += rng.normal(0.0, 0.2, (len(p), 3))
-        acc = jax.jit(jax.vmap(partial(self.acceleration, full=full_forces(sc)),
-                               in_axes=(0, 0, None)))
-        mine_acc = np.asarray(acc(jnp.asarray(y0), jnp.asarray(coef), jnp.asarray(c)))
-        worst = 0.0
-        for i in range(len(p)):
-            y_si = np.concatenate([y0[i, :3] * self.a, y0[i, 3:] * self.u])
-            ref_acc = _derivative(sim._kind, sim._prm, sim._g, coef[i], sim._c, y_si)[3:]
-            worst = max(worst, float(np.linalg.norm(mine_acc[i] - ref_acc)
-                                     / np.linalg.norm(ref_acc)))
-        return {'gas_max_rel': gas, 'acceleration_max_rel': worst}
+        full = full_forces(sc)
+        cart = jax.jit(jax.vmap(partial(self.rhs_cartesian, full=full),
+                                in_axes=(None, 0, (0, None, None))))
+        mer = jax.jit(jax.vmap(partial(self.rhs_meridional, full=full),
+                               in_axes=(None, 0, (0, None, None))))
+        ym = np.array([_to_meridional(y) for y in y0])
+        si = np.array([self.u] * 3 + [self.u**2 / self.a] * 3)
+        worst_cart = worst_mer = 0.0
+        tilted = c.copy()  # gravity off the axis too, which the meridional form turns by theta
+        tilted[forces.GX:forces.GZ + 1] = (5.0, -7.0, -9.81)
+        for cc in (c, tilted):
+            mine_cart = np.asarray(cart(0.0, jnp.asarray(y0), (jnp.asarray(coef), 0.0,
+                                                               jnp.asarray(cc))))
+            mine_mer = np.asarray(mer(0.0, jnp.asarray(ym), (jnp.asarray(coef), 0.0,
+                                                             jnp.asarray(cc))))
+            for i in range(len(p)):
+                y_si = np.concatenate([y0[i, :3] * self.a, y0[i, 3:] * self.u])
+                ref_cart = _derivative(sim._kind, sim._prm, sim._g, coef[i], cc, y_si)[3:]
+                worst_cart = max(worst_cart, float(np.linalg.norm(mine_cart[i, 3:] * si[3:]
+                                                                  - ref_cart)
+                                                   / np.linalg.norm(ref_cart)))
+                ym_si = ym[i] * np.array([self.a, 1.0, self.a, self.u, self.u, self.u])
+                ref_mer = _meridional_derivative(sim._kind, sim._prm, sim._g, coef[i], cc,
+                                                 ym_si)
+                got = mine_mer[i] * si * np.array([1.0, 1.0 / self.a, 1.0, 1.0, 1.0, 1.0])
+                weight = np.array([1.0, ym_si[0], 1.0, 1.0, 1.0, 1.0])
+                for block in (slice(0, 3), slice(3, 6)):
+                    worst_mer = max(worst_mer, float(
+                        np.linalg.norm((got - ref_mer)[block] * weight[block])
+                        / np.linalg.norm(ref_mer[block] * weight[block])))
+        return {'gas_max_rel': gas, 'acceleration_max_rel': worst_cart,
+                'meridional_rhs_max_rel': worst_mer}
 
 
 # -- solve_ivp ---------------------------------------------------------------------------------
 
-def ivp_solve(sim: Simulation, p: Particles, method: str, rtol: float, t_end: float) -> dict:
-    """solve_ivp per particle of p to t_end or its fate: mean wall time (s), Ends, steps."""
+def ivp_solve(sim: Simulation, p: Particles, method: str, form: str, rtol: float,
+              t_end: float) -> dict:
+    """solve_ivp per particle of p to t_end or its fate, in `form`: mean wall time (s), Ends,
+    steps."""
     items, walls, steps, nfev = [], [], [], []
     for i in range(len(p)):
         t0 = time.perf_counter()
         try:
             sol = reference_trajectory(sim, p.position[i], p.velocity[i], p.diameter[i],
-                                       p.density[i], t_end, rtol=rtol, method=method)
+                                       p.density[i], t_end, rtol=rtol, method=method,
+                                       form=form)
         except RuntimeError:
             walls.append(time.perf_counter() - t0)
             items.append((t_end, np.full(3, np.nan), 'failed'))
@@ -537,13 +612,24 @@ def choose_rtol(run, target: float, fixed: float | None) -> tuple[float, dict, l
 
 # -- the benchmark ---------------------------------------------------------------------------
 
-def peer_row(name: str, rtol: float, run: dict, history: list, ours_wall: float,
+def peer_row(name: str, form: str, rtol: float, run: dict, history: list, ours_wall: float,
              note: str) -> dict:
-    """A table row of a peer: its figures, the ladder it came from and its ratio to ours."""
+    """A table row of a peer: its figures, the ladder it came from, its ratio to ours and the
+    ratio it must reach (None: no target)."""
     row = {k: v for k, v in run.items() if k != 'ends'}
-    row.update(name=name, rtol=rtol, ladder=history, note=note,
-               ratio=row['wall_s'] / ours_wall if ours_wall > 0 else math.inf)
+    row.update(name=name, form=form, rtol=rtol, ladder=history, note=note,
+               ratio=row['wall_s'] / ours_wall if ours_wall > 0 else math.inf,
+               target=peer_target(name, form))
     return row
+
+
+def peer_target(name: str, form: str) -> float | None:
+    """The ratio a peer must reach (issue 16 point 7): TARGET_RATIO for every Cartesian one,
+    MERIDIONAL_TARGETS for diffrax in the meridional form, none for meridional solve_ivp."""
+    if form == 'cartesian':
+        return TARGET_RATIO
+    solver = name.split()[1]
+    return MERIDIONAL_TARGETS.get(solver) if name.startswith('diffrax') else None
 
 
 def scored(solve, ref: Ends, a: float):
@@ -556,7 +642,8 @@ def scored(solve, ref: Ends, a: float):
 
 
 def run_case(case: str, args, model: JaxModel) -> dict:
-    """Every solver on one case (band-forces), both runs; the figures of the JSON."""
+    """Every solver on one case (band-forces), each run of args.runs, each peer form of
+    args.forms; the figures of the JSON."""
     band, force_set = case.split('-')
     n = args.n
     sc = make_scenario(force_set, n, args.tolerance)
@@ -564,94 +651,115 @@ def run_case(case: str, args, model: JaxModel) -> dict:
     p = make_particles(sc, n, band, args.seed)
     idx = stratified_sample(p.diameter, args.sample)
     sample = p.take(idx)
-    refs, ref_wall = reference_ends(sc, sample, args.ref_rtol, args.fate_cap)
-    loose, _ = reference_ends(sc, sample, 10.0 * args.ref_rtol, args.fate_cap)
+    cap = args.fate_cap if 'fate' in args.runs else HORIZON
+    refs, ref_wall = reference_ends(sc, sample, args.ref_rtol, cap)
+    loose, _ = reference_ends(sc, sample, 10.0 * args.ref_rtol, cap)
+    cart, cart_wall = reference_ends(sc, sample, 10.0 * args.ref_rtol, HORIZON, 'cartesian')
     out = {'band_um': [d * 1e6 for d in BANDS[band]], 'forces': force_set,
            'sample_diameters_um': [float(d * 1e6) for d in sample.diameter],
-           'reference': {'rtol': args.ref_rtol, 'wall_s': ref_wall,
-                         'uncertainty': {r: compare(loose[r], refs[r], a) for r in RUNS},
+           'reference': {'rtol': args.ref_rtol, 'form': 'meridional', 'wall_s': ref_wall,
+                         'uncertainty': {r: compare(loose[r], refs[r], a) for r in args.runs},
+                         'cartesian_check': {'rtol': 10.0 * args.ref_rtol, 'wall_s': cart_wall,
+                                             **compare(cart['0.01s'], refs['0.01s'], a)},
                          'fates': {str(f): int(np.count_nonzero(refs['fate'].fate == f))
                                    for f in np.unique(refs['fate'].fate)}},
            'runs': {}}
     solver = JAX_SOLVERS[band]
     sim = Simulation(sc)
-    for run in RUNS:
+    for run in args.runs:
         t_end = args.fate_cap if run == 'fate' else HORIZON
         rows = []
         for tol in args.tolerances:
             ours = run_ours(make_scenario(force_set, n, tol), p, t_end)
             ours.update(compare(ours.pop('ends').take(idx), refs[run], a))
-            ours.update(name='ours', rtol=tol, note='')
+            ours.update(name='ours', form='meridional', rtol=tol, note='')
             rows.append(ours)
         mine = rows[args.tolerances.index(args.tolerance)]
         for row in rows:
             row['ratio'] = row['wall_s'] / mine['wall_s']
         target = mine['max_error']
-        if 'diffrax' in args.peers:
-            rtol, best, history = choose_rtol(scored(partial(
-                model.solve, solver, sc, sample, t_end=t_end, batch=len(sample),
-                budget=math.inf), refs[run], a), target, args.peer_rtol)
-            full = model.solve(solver, sc, p, rtol, t_end, args.jax_batch, args.peer_budget)
-            full.update({k: best[k] for k in ('max_error', 'max_dt', 'fate_mismatches')})
-            note = '' if full['measured_particles'] == n else \
-                f'{full["measured_particles"]} of {n} particles timed (budget), scaled'
-            if full['failed']:
-                note += f' ({full["failed"]} failed)'
-            rows.append(peer_row(f'diffrax {solver} vmap', rtol, full, history,
-                                 mine['wall_s'], note))
-        for method in ('DOP853', 'Radau'):
-            if method.lower() in args.peers:
+        for form in args.forms:
+            tag = '' if form == 'cartesian' else ' mer'
+            if 'diffrax' in args.peers:
                 rtol, best, history = choose_rtol(scored(partial(
-                    ivp_solve, sim, sample, method, t_end=t_end), refs[run], a), target,
-                    args.peer_rtol)
-                best['wall_s'] = best['mean_wall_s'] * n
-                rows.append(peer_row(f'solve_ivp {method}', rtol, best, history,
-                                     mine['wall_s'], f'{len(sample)} particles timed, scaled'))
+                    model.solve, solver, form, sc, sample, t_end=t_end, batch=len(sample),
+                    budget=math.inf), refs[run], a), target, args.peer_rtol)
+                full = model.solve(solver, form, sc, p, rtol, t_end, args.jax_batch,
+                                   args.peer_budget)
+                full.update({k: best[k] for k in ('max_error', 'max_dt', 'fate_mismatches')})
+                note = '' if full['measured_particles'] == n else \
+                    f'{full["measured_particles"]} of {n} particles timed (budget), scaled'
+                if full['failed']:
+                    note += f' ({full["failed"]} failed)'
+                rows.append(peer_row(f'diffrax {solver} vmap{tag}', form, rtol, full, history,
+                                     mine['wall_s'], note))
+            for method in ('DOP853', 'Radau'):
+                if method.lower() in args.peers:
+                    rtol, best, history = choose_rtol(scored(partial(
+                        ivp_solve, sim, sample, method, form, t_end=t_end), refs[run], a),
+                        target, args.peer_rtol)
+                    best['wall_s'] = best['mean_wall_s'] * n
+                    rows.append(peer_row(f'solve_ivp {method}{tag}', form, rtol, best, history,
+                                         mine['wall_s'], f'{len(sample)} particles timed, '
+                                         'scaled'))
         out['runs'][run] = rows
     return out
 
 
 def print_case(case: str, res: dict, n: int) -> None:
-    """The table of one case: a row per solver and run, wall times for n particles."""
+    """The table of one case: a row per solver and run, wall times for n particles, the peers
+    grouped by form ('mer': the meridional formulation, ours)."""
     ref = res['reference']
     lo, hi = res['band_um']
-    print(f'\ncase {case}: {lo:g}-{hi:g} um, forces {res["forces"]}; reference Radau rtol '
-          f'{ref["rtol"]:g} on {len(res["sample_diameters_um"])} particles '
+    check = ref['cartesian_check']
+    print(f'\ncase {case}: {lo:g}-{hi:g} um, forces {res["forces"]}; reference meridional '
+          f'Radau rtol {ref["rtol"]:g} on {len(res["sample_diameters_um"])} particles '
           f'({min(res["sample_diameters_um"]):.2f}-{max(res["sample_diameters_um"]):.2f} um; '
           f'fates {ref["fates"]}; {ref["wall_s"]:.0f} s); its uncertainty (against rtol '
           f'x10): ' + ', '.join(f'{r} {u["max_error"]:.1e} a' for r, u in
-                               ref['uncertainty'].items()))
+                               ref['uncertainty'].items())
+          + f'; against Cartesian Radau rtol {check["rtol"]:g} at 0.01 s: '
+          f'{check["max_error"]:.1e} a ({check["fate_mismatches"]} fate mismatches, '
+          f'{check["wall_s"]:.0f} s)')
     for run, rows in res['runs'].items():
-        print(f'  run {run}: {"solver":<22} {"rtol/tol":>8} {f"wall s ({n})":>14} '
-              f'{"err/a":>8} {"|dt| s":>8} {"fate x":>6} {"steps":>8} {"x ours":>8}')
+        print(f'  run {run}: {"solver":<26} {"rtol/tol":>8} {f"wall s ({n})":>14} '
+              f'{"err/a":>8} {"|dt| s":>8} {"fate x":>6} {"steps":>8} {"x ours":>8} '
+              f'{"target":>6}')
         for row in rows:
-            print(f'  {"":<8} {row["name"]:<22} {row["rtol"]:8.1e} {row["wall_s"]:14.2f} '
+            target = row.get('target')
+            print(f'  {"":<8} {row["name"]:<26} {row["rtol"]:8.1e} {row["wall_s"]:14.2f} '
                   f'{row["max_error"]:8.1e} {row["max_dt"]:8.1e} {row["fate_mismatches"]:6d} '
-                  f'{row["steps_per_particle"]:8.0f} {row["ratio"]:8.1f}  {row["note"]}',
-                  flush=True)
+                  f'{row["steps_per_particle"]:8.0f} {row["ratio"]:8.1f} '
+                  f'{"" if target is None else f"{target:g}x":>6}  {row["note"]}', flush=True)
 
 
 def verdict(results: dict, tolerance: float) -> dict:
-    """The SPEC §7 target per case and run: every peer >= TARGET_RATIO x our wall time at
-    equal or better accuracy, and our steps per particle <= DOP853's. A peer that did not
-    reach our error gives a lower bound on its time: enough to meet the target, not to miss
-    it ('inconclusive')."""
+    """Issue 16 point 7's targets per case, run and peer set (form): every peer of the set
+    with a target at or above it in ratio, at equal or better accuracy; and our steps per
+    particle no more than Cartesian DOP853's. A peer that did not reach our error gives a
+    lower bound on its time: enough to meet a target, not to miss it ('inconclusive')."""
     out = {}
     for case, res in results.items():
         for run, rows in res['runs'].items():
             mine = next(r for r in rows if r['name'].startswith('ours') and r['rtol'] == tolerance)
-            peers = [r for r in rows if not r['name'].startswith('ours')]
-            slow = [r for r in peers if r['ratio'] < TARGET_RATIO]
-            unmatched = [r['name'] for r in peers if r['max_error'] > mine['max_error']]
-            status = 'no peers' if not peers else 'met' if not slow else \
-                'inconclusive' if all(r['max_error'] > mine['max_error'] for r in slow) \
-                else 'MISSED'
-            dop = [r for r in peers if r['name'].endswith('DOP853')]
-            out[f'{case} {run}'] = {
-                'time': status, 'unmatched_peers': unmatched,
-                'min_ratio': min((r['ratio'] for r in peers), default=None),
-                'steps': None if not dop else
-                mine['steps_per_particle'] <= dop[0]['steps_per_particle']}
+            for form in FORMS:
+                peers = [r for r in rows if not r['name'].startswith('ours')
+                         and r['form'] == form]
+                if not peers:
+                    continue
+                held = [r for r in peers if r['target'] is not None]
+                slow = [r for r in held if r['ratio'] < r['target']]
+                unmatched = [r['name'] for r in peers if r['max_error'] > mine['max_error']]
+                status = 'no target' if not held else 'met' if not slow else \
+                    'inconclusive' if all(r['max_error'] > mine['max_error'] for r in slow) \
+                    else 'MISSED'
+                dop = [r for r in peers if r['name'] == 'solve_ivp DOP853']
+                out[f'{case} {run} {form}'] = {
+                    'time': status, 'unmatched_peers': unmatched,
+                    'ratios': {r['name']: r['ratio'] for r in peers},
+                    'min_ratio': min((r['ratio'] for r in peers), default=None),
+                    'steps': None if not dop else
+                    mine['steps_per_particle'] <= dop[0]['steps_per_particle']}
     return out
 
 
@@ -667,6 +775,10 @@ def main(argv: list[str] | None = None) -> int:
                     help='our other tolerances run (default 1e-6,1e-7,1e-9)')
     ap.add_argument('--peers', default='diffrax,dop853,radau',
                     help='comma list of diffrax, dop853, radau (default all)')
+    ap.add_argument('--forms', default=','.join(FORMS),
+                    help='peer sets: comma list of cartesian, meridional (default both)')
+    ap.add_argument('--runs', default=','.join(RUNS),
+                    help=f'comma list of {", ".join(RUNS)} (default both)')
     ap.add_argument('--skip-peers', action='store_true', help='ours and the reference only')
     ap.add_argument('--sample', type=int, default=12,
                     help='reference sample, also the solve_ivp particles (default 12)')
@@ -690,6 +802,12 @@ def main(argv: list[str] | None = None) -> int:
         ('a-drag', 'b-all') if args.quick else CASES)).split(',') if c]
     args.peers = [] if args.skip_peers else [q for q in args.peers.lower().split(',') if q]
     args.tolerances = [float(t) for t in args.tolerances.split(',') if t]
+    args.forms = [f for f in args.forms.lower().split(',') if f]
+    args.runs = [r for r in args.runs.split(',') if r]
+    for name, given, allowed in (('--cases', args.cases, CASES), ('--forms', args.forms, FORMS),
+                                 ('--runs', args.runs, RUNS)):
+        if not given or set(given) - set(allowed):
+            ap.error(f'{name} takes a comma list of {", ".join(allowed)}, got {given}')
     if args.quick:
         args.sample, args.ref_rtol, args.tolerances = 3, 1e-8, [args.tolerance]
         args.fate_cap, args.peer_budget, args.jax_batch, args.peer_rtol = 0.02, 5.0, 3, 1e-3
@@ -705,12 +823,14 @@ def main(argv: list[str] | None = None) -> int:
                                                                  args.seed + 1)).items():
             checks[name] = max(checks.get(name, 0.0), value)
     print(f'BV ensemble ({SCENARIO.relative_to(REPO)}, Schiller-Naumann drag), N={args.n}, '
-          f'density ratio {DENSITY_RATIO:g}, to {HORIZON:g} s and to the fate (cap '
-          f'{args.fate_cap:g} s); numba threads {numba.get_num_threads()}, JAX '
-          f'{jax.__version__} diffrax {diffrax.__version__} on {jax.devices()[0].platform}, '
+          f'density ratio {DENSITY_RATIO:g}, runs {", ".join(args.runs)} (fate cap '
+          f'{args.fate_cap:g} s), peers {", ".join(args.forms)}; numba threads '
+          f'{numba.get_num_threads()}, JAX {jax.__version__} diffrax {diffrax.__version__} on '
+          f'{jax.devices()[0].platform}, '
           f'{os.cpu_count()} cpus, load average {load_before[0]:.2f} before', flush=True)
-    print(f'JAX model against the package: gas {checks["gas_max_rel"]:.1e}, dv/dt '
-          f'{checks["acceleration_max_rel"]:.1e} (max relative)', flush=True)
+    print(f'JAX model against the package: gas {checks["gas_max_rel"]:.1e}, Cartesian dv/dt '
+          f'{checks["acceleration_max_rel"]:.1e}, meridional y\' '
+          f'{checks["meridional_rhs_max_rel"]:.1e} (max relative)', flush=True)
     results = {}
     for case in args.cases:
         results[case] = run_case(case, args, model)
@@ -720,15 +840,18 @@ def main(argv: list[str] | None = None) -> int:
           f'all; diffrax compile s (not in the wall times): '
           + ', '.join(f'{k} {v:.1f}' for k, v in model.compile_s.items()))
     targets = verdict(results, args.tolerance)
-    print(f'target (SPEC §7): every peer >= {TARGET_RATIO:g}x our wall time (tolerance '
-          f'{args.tolerance:g}) at equal or better error, our steps <= DOP853\'s')
+    print(f'targets (issue 16 point 7; our tolerance {args.tolerance:g}), at equal or better '
+          f'error: every Cartesian peer >= {TARGET_RATIO:g}x our wall time; diffrax in the '
+          'meridional form ' + ', '.join(f'{k} >= {v:g}x' for k, v in
+                                         MERIDIONAL_TARGETS.items())
+          + '; our steps <= Cartesian DOP853\'s')
     for key, v in targets.items():
-        ratio = '-' if v['min_ratio'] is None else f'{v["min_ratio"]:.1f}x'
-        steps = '-' if v['steps'] is None else 'met' if v['steps'] else 'MISSED'
+        ratios = ', '.join(f'{k} {r:.1f}x' for k, r in v['ratios'].items())
+        steps = '' if v['steps'] is None else \
+            f'; steps <= DOP853: {"met" if v["steps"] else "MISSED"}'
         unmatched = (f'; not at our error: {", ".join(v["unmatched_peers"])}'
                      if v['unmatched_peers'] else '')
-        print(f'  {key:<14} fastest peer {ratio:>8} ours: {v["time"]}; steps <= DOP853: '
-              f'{steps}{unmatched}')
+        print(f'  {key:<25} {v["time"]:<12} {ratios}{steps}{unmatched}')
     if args.json:
         print(json.dumps({
             'cases': results, 'targets': targets, 'model_check': checks,
