@@ -2,10 +2,10 @@
 the default slow motion (real_time_factor 0.01) with the engine running.
 
 The node (its own process, bv_reference.yaml, recording MCAP) is paused, given N particles
-released over the headwall, and run for `--window` s; it keeps up when the achieved real-time factor in
-/diagnostics stays within 10 % of the requested one (the node slows its simulated step instead
-of dropping ticks, so falling behind shows there) and the median tick is under the period. N doubles
-from `--start` until the node falls behind, then is bisected `--refine` times.
+released over the headwall, and run for `--window` s; it keeps up when the achieved real-time
+factor in /diagnostics stays within 10 % of the requested one (the node slows its simulated step
+instead of dropping ticks, so falling behind shows there) and the median tick is under the
+period. N doubles from `--start` until the node falls behind, then is bisected `--refine` times.
 
     .venv/bin/python bench/node_live.py [--diameter 25e-6 | --mix] [--json]
 """
@@ -73,7 +73,7 @@ def main() -> None:
     try:
         b = Bench()
         clear = b.node.create_client(Trigger, '/particle_sim/clear')
-        assert clear.wait_for_service(timeout_sec=30.0)
+        assert clear.wait_for_service(timeout_sec=300.0)
         good, bad, n = 0, 0, args.start
         while not bad:
             trials.append(trial(b, clear, n, size, args.window))

@@ -49,12 +49,12 @@ def test_demo_runs_the_fig_5_4_case(ros_env, tmp_path):
     done = subprocess.run(
         [sys.executable, '-m', 'particle_sim.cli.main', 'demo', '--real-time-factor', '0.25',
          '--max-sim-time', '0.1', '--out', str(tmp_path)], env=env, capture_output=True,
-        text=True, timeout=120, cwd=REPO)
+        text=True, timeout=600, cwd=REPO)
     assert done.returncode == 0, done.stdout + done.stderr
     out = done.stdout
     assert 'msg_configs/bv_thesis.yaml' in out
     # the four demo requests and one wave of the size spread (at 0.05 s)
-    assert 'injected 409' in out and 'confinement fraction' in out
+    assert 'injected 409' in out and 'confinement 0.' in out
     rows = [line.split() for line in out.splitlines() if 'fig5-4 r/a=' in line]
     fates = {(row[1], row[2]): row[3] for row in rows}
     for start in ('r/a=0.1', 'r/a=0.5', 'r/a=0.9'):

@@ -12,7 +12,10 @@ from particle_sim.sweeps.spec import load_sweep
 pytestmark = pytest.mark.slow
 
 EVENT_COLUMNS = ['type', 'id', 't', 'x', 'y', 'z', 'r_over_a', 'z_over_a', 'vx', 'vy', 'vz',
-                 'diameter', 'density', 'label', 'steps', 'rejected']
+                 'diameter', 'density', 'label', 'steps', 'rejected',
+                 # a wall contact's (null for the other fates)
+                 'boundary', 'outcome', 'rebounds', 'normal_speed', 'tangential_speed',
+                 'impact_angle', 'kinetic_energy', 'mass', 'guard']
 
 
 @pytest.fixture(scope='module')
@@ -42,7 +45,8 @@ def test_columns_and_counts_are_spec_section_6(one_worker):
         assert all(0 <= i < 400 for i in mine)
         fates = sum(int(r[c]) for c in ('wall_impact', 'headwall', 'exit', 'invalid'))
         assert fates == len(mine) and fates + int(r['still_live']) == int(r['injected']) == 400
-        assert float(r['confinement']) == pytest.approx(1 - int(r['wall_impact']) / 400)
+        known = sum(int(r[c]) for c in ('wall_impact', 'headwall', 'exit'))
+        assert float(r['confinement']) == pytest.approx(int(r['exit']) / known)
     assert set(table.column('type').to_pylist()) <= {'wall_impact', 'headwall', 'exit'}
     assert set(table.column('label').to_pylist()) == {'faults'}
     assert min(table.column('steps').to_pylist()) > 0

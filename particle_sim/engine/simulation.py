@@ -11,15 +11,18 @@ from ..flows.axisymmetric import AxisymmetricFlow
 from ..flows.bidirectional_vortex import BidirectionalVortex
 from ..flows.solid_rocket_motor import SolidRocketMotor
 from ..physics.forces import force_constants
-from ..physics.parameters import Scenario, check_value
-from . import stepper
-from .events import EventBatch
+from ..physics.parameters import Scenario, check_value, reconcile_contact
+from . import stepper, walls
+from .events import NO_OUTCOME, REBOUND_EVENT, EventBatch
+from .hot_spots import HotSpotMap
 from .injection import sample_request
 from .particles import ParticleSet
 from .profile_table import tabulate
 from .request import InjectionRequest, RequestDefaults
 
 FLOW_KINDS = {'bv': stepper.KIND_BV, 'srm': stepper.KIND_SRM}
+BOUNCE_SLOTS = 4  # rebounds a particle records per kernel pass before it pauses for the next
+BOUNCE_FIELDS = 13  # a rebound's record (stepper._record_bounce)
 
 
 def make_flow(sc: Scenario) -> AxisymmetricFlow:
@@ -50,6 +53,7 @@ class Simulation:
         self.accepted_steps = 0  # tracer steps of every particle so far
         self.rejected_steps = 0
         self._configure()
+        self.hot_spots = HotSpotMap.for_scenario(sc)
 
     def _configure(self) -> None:
         sc = self.scenario
@@ -63,13 +67,14 @@ class Simulation:
         g[stepper.RADIUS] = sc.radius
         g[stepper.VELOCITY] = sc.velocity_scale
         g[stepper.LENGTH] = sc.length
-        g[stepper.SURFACE_CONTACT] = float(p['wall_contact'] == 'surface')
+        g[stepper.SURFACE_CONTACT] = float(p['walls.contact'] == 'surface')
         g[stepper.WALL_RADIUS] = p['wall_radius_ratio'] * sc.radius
         g[stepper.MAX_STEP] = p['max_step']
         g[stepper.STEP_FRACTION] = p['step_fraction']
         g[stepper.TOLERANCE] = p['tolerance']
         g[stepper.AXIS_RADIUS] = stepper.AXIS_RADIUS_RATIO * sc.radius
         self._g = g
+        self._walls = walls.wall_settings(sc)
         self.particles.max_particles = p['max_particles']
 
     def update(self, changes: dict[str, Any]) -> None:
@@ -77,7 +82,7 @@ class Simulation:
         params = dict(self.scenario.params)
         for name, value in changes.items():
             params[name] = check_value(name, value)
-        sc = Scenario(params)
+        sc = Scenario(reconcile_contact(params, changes))
         _ = sc.gas_density
         self.scenario = sc
         self._configure()
@@ -129,36 +134,85 @@ class Simulation:
         return out.T
 
     def advance(self, dt: float) -> EventBatch:
-        """Advance every live particle by dt (s); remove and return those that hit a boundary.
+        """Advance every live particle by dt (s); remove those that hit a boundary and stay
+        (or exit), and return their events with every rebound's, in time order.
         `accepted_steps` and `rejected_steps` grow by the steps this took."""
         ps = self.particles
         n = ps.n
         status = np.zeros(n, np.int8)
         event_t = np.zeros(n)
         event_state = np.zeros((6, n))
+        outcome = np.full(n, NO_OUTCOME, np.int8)
+        guard = np.zeros(n, np.int8)
+        bounces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per pass: i, t, data
         if n:
             before = int(ps.steps[:n].sum()), int(ps.rejected[:n].sum())
-            stepper.advance_kernel(self._kind, self._prm, self._tab, self._g, self._c, ps.state,
-                                   ps.diameter, ps.density, ps.step, ps.error, ps.steps,
-                                   ps.rejected, n, float(dt), status, event_t, event_state)
+            t_start = np.zeros(n)
+            t_reached = np.empty(n)
+            bounce_count = np.zeros(n, np.int64)
+            bounce_t = np.empty((n, BOUNCE_SLOTS))
+            bounce_data = np.empty((n, BOUNCE_SLOTS, BOUNCE_FIELDS))
+            while True:  # a particle whose rebound record filled up goes on in another pass
+                stepper.advance_kernel(
+                    self._kind, self._prm, self._tab, self._g, self._c, self._walls, ps.state,
+                    ps.diameter, ps.density, ps.step, ps.error, ps.steps, ps.rejected,
+                    ps.rebounds, n, float(dt), t_start, status, event_t, event_state, outcome,
+                    guard, t_reached, bounce_count, bounce_t, bounce_data)
+                recorded = (np.arange(BOUNCE_SLOTS) < bounce_count[:, None]) & \
+                    (t_start < dt)[:, None]  # (n, slots): this pass's rebounds
+                if recorded.any():
+                    bounces.append((np.nonzero(recorded)[0], bounce_t[recorded],
+                                    bounce_data[recorded]))
+                paused = (status == stepper.ALIVE) & (t_start < dt) & (t_reached < dt)
+                if not paused.any():
+                    break
+                t_start = np.where(paused, t_reached, dt)
             self.accepted_steps += int(ps.steps[:n].sum()) - before[0]
             self.rejected_steps += int(ps.rejected[:n].sum()) - before[1]
         done = status != stepper.ALIVE
         sc = self.scenario
-        if not done.any():
+        if not done.any() and not bounces:
             self.t += dt
             return EventBatch.empty(sc.radius, sc.length)
-        idx = np.flatnonzero(done)
-        idx = idx[np.argsort(event_t[idx], kind='stable')]
-        batch = EventBatch(
-            kind=status[idx], ids=ps.ids[idx].copy(), t=self.t + event_t[idx],
-            state=event_state[:, idx].T.copy(), diameter=ps.diameter[idx].copy(),
-            density=ps.density[idx].copy(),
-            label=[ps.labels[j] for j in ps.label[idx]], radius=sc.radius, length=sc.length,
-            steps=ps.steps[idx].copy(), rejected=ps.rejected[idx].copy())
+        batch = self._events(np.flatnonzero(done), status, event_t, event_state, outcome, guard,
+                             bounces)
         ps.remove(done)
         self.t += dt
+        self.hot_spots.add(batch)
         return batch
+
+    def _events(self, idx, status, event_t, event_state, outcome, guard, bounces) -> EventBatch:
+        """The EventBatch of the fates of particles `idx` and the rebounds (per kernel pass:
+        particle indices, time offsets, bounce_data rows of stepper._record_bounce), in time
+        order."""
+        ps, sc = self.particles, self.scenario
+        b_idx = np.concatenate([b[0] for b in bounces] or [np.zeros(0, np.int64)])
+        b_t = np.concatenate([b[1] for b in bounces] or [np.zeros(0)])
+        b_data = np.concatenate([b[2] for b in bounces] or [np.zeros((0, BOUNCE_FIELDS))])
+        k, m = len(idx), len(b_idx)
+        who = np.concatenate([idx, b_idx]).astype(np.int64)
+        t = np.concatenate([event_t[idx], b_t])
+        count = np.concatenate([ps.rebounds[idx], b_data[:, 10].astype(np.int64)])
+        order = np.lexsort((count, t))  # by time; a particle's own events in their order
+        who, t = who[order], t[order]
+
+        def joined(fates, rebounds):
+            return np.concatenate([fates, rebounds])[order]
+
+        after = joined(np.zeros((k, 3)), b_data[:, 6:9])
+        boundary = joined(status[idx], b_data[:, 9].astype(np.int8))
+        return EventBatch(
+            kind=joined(status[idx], np.full(m, REBOUND_EVENT, np.int8)),
+            ids=ps.ids[who].copy(), t=self.t + t,
+            state=joined(event_state[:, idx].T, b_data[:, :6]),
+            diameter=ps.diameter[who].copy(), density=ps.density[who].copy(),
+            label=[ps.labels[j] for j in ps.label[who]], radius=sc.radius, length=sc.length,
+            steps=joined(ps.steps[idx], b_data[:, 11].astype(np.int64)),
+            rejected=joined(ps.rejected[idx], b_data[:, 12].astype(np.int64)), boundary=boundary,
+            outcome=joined(outcome[idx], np.full(m, walls.REBOUND, np.int8)),
+            guard=joined(guard[idx], np.zeros(m, np.int8)),
+            rebounds=count[order],
+            velocity_after=after)
 
     def run(self, end: float, every: float, until_done: bool = False) -> Iterator[EventBatch]:
         """Advance in intervals of `every` (s) up to simulation time `end` (s), or with
@@ -175,7 +229,8 @@ class Simulation:
         copy.advance(1e-6)
 
     def clear(self) -> None:
-        """Remove every particle; time goes on."""
+        """Remove every particle; time goes on, and so do the hot-spot maps (what landed on
+        the walls stays there)."""
         self.particles.clear()
 
     def reset(self) -> None:
@@ -184,3 +239,4 @@ class Simulation:
         self._rng = np.random.default_rng(self.seed)
         self.t = 0.0
         self.accepted_steps = self.rejected_steps = 0
+        self.hot_spots = HotSpotMap.for_scenario(self.scenario)
