@@ -143,12 +143,13 @@ def test_killed_writer_leaves_a_readable_directory(tmp_path):
     done = subprocess.run([sys.executable, "-c", script], timeout=60)
     assert done.returncode == -signal.SIGKILL
     listed, unlisted = read_bag_files(bag_dir)
-    assert len(listed) >= 3 and len(unlisted) == 1
+    # the open split, and on a loaded machine finished ones the closer had not listed yet
+    assert len(listed) >= 3 and len(unlisted) >= 1
     with Reader(bag_dir) as reader:
         n_listed = sum(1 for _ in reader.messages())
         assert n_listed == reader.message_count > 0
-    tail = list(iter_messages(unlisted[0]))  # the open split, up to its last closed chunk
-    clouds = sum(1 for m in tail if m.topic == PARTICLES)
+    clouds = sum(1 for split in unlisted  # each up to its last closed chunk
+                 for m in iter_messages(split) if m.topic == PARTICLES)
     with Reader(bag_dir) as reader:
         listed_clouds = sum(1 for c, _, _ in reader.messages() if c.topic == PARTICLES)
     assert 35 <= listed_clouds + clouds <= 40

@@ -142,7 +142,7 @@ def test_a_viewer_url_streams_the_run_to_another_process(tmp_path: Path, ros_env
                                str(received)], stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 120
         while not received.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         run = subprocess.run(
@@ -150,11 +150,11 @@ def test_a_viewer_url_streams_the_run_to_another_process(tmp_path: Path, ros_env
              str(REPO / "msg_configs" / "bv_thesis.yaml"), "--request",
              str(REPO / "msg_configs" / "demo_requests" / "fig5-4_r0.1.yaml"), "--duration",
              "0.01", "--rrd", f"rerun+http://127.0.0.1:{port}/proxy"],
-            capture_output=True, text=True, timeout=120, env=ros_env)
+            capture_output=True, text=True, timeout=600, env=ros_env)
         assert run.returncode == 0, run.stdout + run.stderr
     finally:
         server.send_signal(signal.SIGINT)
-        server.communicate(timeout=20)
+        server.communicate(timeout=120)  # 20 s were too few at load average 20
     entities = rrd_entities(received, verify=False)
     assert "Points3D:positions" in entities["/world/particles"]
     assert "/chamber" in entities and "/stats/live" in entities
