@@ -1,5 +1,5 @@
 # Critical diameters of the BV reference case (kappa = 0.05, as bv_critical_diameter.yaml: SRM
-# gas rho_f = 0.3 kg/m^3, drag only, "the wall" at r/a = 0.99, tolerance 1e-8) from r/a = 0.1
+# gas rho_f = 0.3 kg/m^3, drag only, "the wall" at r/a = 0.99, tolerance 1e-9) from r/a = 0.1
 # and 0.9, under centre contact (the thesis: the centre reaches r = 0.99 a) and surface contact
 # (the surface does: centre at 0.99 a - D/2; the headwall at z = D/2), over 200 flow times a/U
 # (0.4 s, the studies' horizon). REPRODUCTION.md gives the results and the observation time.

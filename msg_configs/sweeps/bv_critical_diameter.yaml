@@ -1,7 +1,7 @@
 # The thesis's question for the BV reference case (Figs 5-5..5-7): the smallest particle reaching
 # the wall, from start radii r/a = 0.1 and 0.9 at kappa = 0.05, with the SRM gas
 # (rho_f = 0.3 kg/m^3, reading B of REPRODUCTION.md), drag only, "the wall" at r/a = 0.99 and
-# the reference tolerance (1e-8), over the studies' horizon of 200 flow times a/U (0.4 s).
+# the reference tolerance (1e-9; 1e-8 gave the same brackets), over the studies' horizon of 200 flow times a/U (0.4 s).
 #   particle-sim threshold msg_configs/sweeps/bv_critical_diameter.yaml --out runs/critical
 params: msg_configs/bv_reference.yaml
 set:
