@@ -19,12 +19,32 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
-from ..flows.axisymmetric import cartesian_sample, meridional_sample
+from ..flows.axisymmetric import (
+    G_XX,
+    LAP_X,
+    N_SAMPLE,
+    UX,
+    UY,
+    UZ,
+    cartesian_sample,
+    meridional_sample,
+)
 from ..flows.bidirectional_vortex import bv_profile
 from ..flows.solid_rocket_motor import srm_profile
 from ..physics.forces import GX, GY, GZ, drag_rate, other_acceleration, particle_coefficients
 from . import stepper
 from .events import EVENT_TYPES
+
+
+@njit(cache=True)
+def _si(nd, g):
+    """A nondimensional sample (the slots of `flows.axisymmetric`) as a float64 array in SI:
+    m/s, 1/s, 1/(m s)."""
+    a, u = g[stepper.RADIUS], g[stepper.VELOCITY]
+    smp = np.empty(N_SAMPLE)
+    for k in range(N_SAMPLE):
+        smp[k] = nd[k] * (u if k < G_XX else u / a if k < LAP_X else u / (a * a))
+    return smp
 
 
 @njit(cache=True)
@@ -35,11 +55,8 @@ def _derivative(kind, prm, g, coef, c, y):
     s = xs * xs + ys * ys
     prof = bv_profile(s, prm) if kind == stepper.KIND_BV else srm_profile(s, prm)
     nd = cartesian_sample(xs, ys, zs, prof)
-    u = g[stepper.VELOCITY]
-    smp = np.empty(15)
-    for k in range(15):
-        smp[k] = nd[k] * (u if k < 3 else u / a if k < 12 else u / (a * a))
-    wx, wy, wz = smp[0] - y[3], smp[1] - y[4], smp[2] - y[5]
+    smp = _si(nd, g)
+    wx, wy, wz = smp[UX] - y[3], smp[UY] - y[4], smp[UZ] - y[5]
     lam = drag_rate(coef, c, wx, wy, wz)
     ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz, c[GX], c[GY], c[GZ])
     out = np.empty(6)
@@ -58,11 +75,8 @@ def _meridional_derivative(kind, prm, g, coef, c, y):
     rs, zs = r / a, y[2] / a
     prof = bv_profile(rs * rs, prm) if kind == stepper.KIND_BV else srm_profile(rs * rs, prm)
     nd = meridional_sample(rs, zs, prof)
-    u = g[stepper.VELOCITY]
-    smp = np.empty(15)
-    for k in range(15):
-        smp[k] = nd[k] * (u if k < 3 else u / a if k < 12 else u / (a * a))
-    wr, wt, wz = smp[0] - y[3], smp[1] - y[4], smp[2] - y[5]
+    smp = _si(nd, g)
+    wr, wt, wz = smp[UX] - y[3], smp[UY] - y[4], smp[UZ] - y[5]
     ct, st = np.cos(theta), np.sin(theta)
     gr, gt = c[GX] * ct + c[GY] * st, c[GY] * ct - c[GX] * st
     lam = drag_rate(coef, c, wr, wt, wz)
