@@ -27,7 +27,7 @@ from particle_sim.ros import intake as intake_module
 from particle_sim.ros.health import health
 from particle_sim.ros.intake import RequestIntake
 from particle_sim.ros.marker_board import MarkerBoard
-from particle_sim.ros.pacing import TickPacer
+from particle_sim.ros.pacing import ENGINE_BUDGET, TickPacer
 
 pytestmark = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
 
@@ -191,6 +191,58 @@ def test_pacer_halves_a_slow_advance_and_reports_the_achieved_factor(monkeypatch
     assert pacer.achieved_rtf(paused=True) == 0.0
     figures = pacer.figures()
     assert figures['tick_period_ms'] == pytest.approx(1e3 / 30)
+
+
+class CostlyEngine:
+    """A stand-in engine on a fake clock: each advance of dt takes `cost(dt)` s of wall time and
+    each of its `live` particles (natural + 1) steps, natural = dt / `natural_step`."""
+
+    def __init__(self, monkeypatch, live: int, natural_step: float, cost) -> None:
+        self.now = 0.0
+        monkeypatch.setattr('particle_sim.ros.pacing.time.perf_counter', lambda: self.now)
+        self.sim = Simulation(scenario({'real_time_factor': 0.01, 'publish_rate': 30.0}))
+        self.sim.particles.n = live
+        self.natural_step, self.cost = natural_step, cost
+        self.sim.advance = self._advance
+        self.pacer = TickPacer(self.sim)
+
+    def _advance(self, dt: float) -> EventBatch:
+        self.now += self.cost(dt)
+        self.sim.accepted_steps += round(self.sim.particles.n * (dt / self.natural_step + 1))
+        self.sim.t += dt
+        return EventBatch.empty(0.1, 0.5)
+
+    def ticks(self, k: int) -> list[int]:
+        """The division after each of k ticks."""
+        seen = []
+        for _ in range(k):
+            self.pacer.start()
+            self.pacer.advance()
+            self.now += 1e-3
+            self.pacer.end(self.now)
+            seen.append(self.pacer.division)
+        return seen
+
+
+def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits(
+        monkeypatch) -> None:
+    nominal = 0.01 / 30
+    costs = {'now': 30e-3}  # s per advance at the nominal step; halves with each division
+    engine = CostlyEngine(monkeypatch, 1000, nominal / 3,
+                          lambda dt: costs['now'] * (dt / nominal) ** 0.8)
+    seen = engine.ticks(40)
+    assert seen[:4] == [0, 0, 0, 0] and seen[4] == 1  # judged on five advances, not one
+    assert max(seen) >= 1 and seen[-1] == seen[-2]  # settled where the advance fits the budget
+    settled = seen[-1]
+    assert costs['now'] * 2 ** (-0.8 * settled) * 30 <= ENGINE_BUDGET  # the work fits there
+    costs['now'] = 5e-3  # the particles left, or the machine got faster: the step comes back
+    assert engine.ticks(10 * (settled + 1))[-1] == 0
+
+
+def test_pacer_ignores_a_single_slow_tick(monkeypatch) -> None:
+    spikes = iter([200e-3] + [5e-3] * 100)  # one tick the neighbours took, then a light engine
+    engine = CostlyEngine(monkeypatch, 1000, 1e-4, lambda dt: next(spikes))
+    assert set(engine.ticks(20)) == {0}
 
 
 def test_health_warns_when_shedding_and_shows_the_confinement() -> None:

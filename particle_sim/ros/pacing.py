@@ -1,16 +1,22 @@
 """Tick pacing of the node (no ROS): how far the engine advances per tick, and what the ticks
 achieved (tick times, intervals, steps, the real-time factor over the last RTF_WINDOW s).
 
-A tick advances the engine by real_time_factor / publish_rate over 2^k simulated seconds: k grows
-by one after an advance that took more than ENGINE_BUDGET of the tick period (unless its
-particles took fewer than MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips
-periods) and shrinks by one after one that took less than a third of it, so the tick stays
-bounded and the achieved real-time factor in /diagnostics falls instead. (Powers of two, so a
-re-simulation recovers the exact step from the recorded stamps.)
+A tick advances the engine by real_time_factor / publish_rate over 2^k simulated seconds. The
+pacer judges the engine by the median of its last PACING_WINDOW advances at the current k (one
+slow tick, a neighbour's doing on a shared machine, moves nothing): k grows by one when that
+median is over ENGINE_BUDGET of the tick period (unless its particles took fewer than
+MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips periods), and shrinks by one
+when the advance at twice the step is predicted to fit in RECOVERY of the budget. A particle
+taking s steps a tick takes about 2 s - 1 at twice the step (the step cut at the tick's end is
+taken once either way), so the prediction is the median times (2 s - 1) / s. The tick stays
+bounded and the achieved real-time factor in /diagnostics falls instead, and rises again as soon
+as the work allows. (Powers of two, so a re-simulation recovers the exact step from the
+recorded stamps.)
 """
 
 from __future__ import annotations
 
+import statistics
 import time
 from collections import deque
 
@@ -27,6 +33,8 @@ MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 
 # particles one step each filled the budget, and shortening the advance drove the achieved
 # real-time factor to 1e-9 without making the tick any shorter).
 MIN_STEPS_TO_DIVIDE = 1.5
+PACING_WINDOW = 5  # advances at one step whose median the pacer judges
+RECOVERY = 0.8  # fraction of ENGINE_BUDGET the predicted advance at twice the step must fit in
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 
@@ -42,6 +50,7 @@ class TickPacer:
         self.steps: deque[tuple[int, int]] = deque(maxlen=TICK_WINDOW)  # accepted, rejected
         self._progress: deque[tuple[float, float]] = deque()  # (wall s, simulation s)
         self._last_start = 0.0
+        self._used: deque[float] = deque(maxlen=PACING_WINDOW)  # fractions of the period
 
     @property
     def rate(self) -> float:
@@ -64,13 +73,25 @@ class TickPacer:
         batch = sim.advance(dt)
         used = (time.perf_counter() - start) * self.rate  # fraction of the period
         taken = sim.accepted_steps + sim.rejected_steps - sum(before)
-        if (used > ENGINE_BUDGET and self.division < MAX_TICK_DIVISION
-                and taken > MIN_STEPS_TO_DIVIDE * live):
-            self.division += 1
-        elif used < ENGINE_BUDGET / 3 and self.division > 0:
-            self.division -= 1
+        self._pace(used, taken / live if live else 0.0)
         self.steps.append((sim.accepted_steps - before[0], sim.rejected_steps - before[1]))
         return batch
+
+    def _pace(self, used: float, per_particle: float) -> None:
+        """Divide or restore the step from this advance's share of the period and its steps
+        per particle (module docstring)."""
+        self._used.append(used)
+        if len(self._used) < PACING_WINDOW:
+            return
+        typical = statistics.median(self._used)
+        s = max(per_particle, 1.0)
+        if (typical > ENGINE_BUDGET and self.division < MAX_TICK_DIVISION
+                and per_particle > MIN_STEPS_TO_DIVIDE):
+            self.division += 1
+            self._used.clear()
+        elif self.division > 0 and typical * (2.0 - 1.0 / s) < RECOVERY * ENGINE_BUDGET:
+            self.division -= 1
+            self._used.clear()
 
     def end(self, wall: float) -> None:
         """A tick ends at `wall` (monotonic s): its time and the progress of simulated time."""
