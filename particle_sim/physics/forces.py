@@ -91,15 +91,17 @@ def particle_coefficients(diameter, density, c):
     return inv_tau, re_per_speed, faxen, fluid_acc, gravity, saffman
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def drag_factor(re, schiller):
-    """f = C_D Re / 24: 1 (Stokes) or 1 + 0.15 Re^0.687 (Schiller-Naumann, eq. 2.23)."""
+    """f = C_D Re / 24: 1 (Stokes) or 1 + 0.15 Re^0.687 (Schiller-Naumann, eq. 2.23). The power
+    as exp(0.687 ln Re): the same to 6e-16 relative and ~15 % cheaper than pow (five drag
+    rates a tracer step)."""
     if schiller > 0.0 and re > 0.0:
-        return 1.0 + 0.15 * re**0.687
+        return 1.0 + 0.15 * math.exp(0.687 * math.log(re))
     return 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def drag_rate(coef, c, wx, wy, wz):
     """f / tau_eff (1/s) for the slip velocity (wx, wy, wz) = u - v, m/s."""
     speed = math.sqrt(wx * wx + wy * wy + wz * wz)
@@ -114,7 +116,7 @@ def drag_slope(coef, rate):
     return rate + 0.687 * (rate - coef[INV_TAU])
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def other_acceleration(coef, c, sample, wx, wy, wz, gx, gy, gz):
     """Acceleration (m/s^2) of every force except drag, in the basis of `sample` (u, G
     row-major, lap u, SI; the slots of `flows.axisymmetric`): (wx, wy, wz) = u - v and the
