@@ -235,6 +235,9 @@ def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits
     assert max(seen) >= 1 and seen[-1] == seen[-2]  # settled where the advance fits the budget
     settled = seen[-1]
     assert costs['now'] * 2 ** (-0.8 * settled) * 30 <= ENGINE_BUDGET  # the work fits there
+    figures = engine.pacer.figures()
+    assert figures['step_division'] == settled
+    assert figures['engine_ms_p99'] == pytest.approx(30.0)  # the advances before dividing
     costs['now'] = 5e-3  # the particles left, or the machine got faster: the step comes back
     assert engine.ticks(10 * (settled + 1))[-1] == 0
 

@@ -47,6 +47,7 @@ class TickPacer:
         self.division = 0  # a tick advances the nominal step over 2^this
         self.tick_ms: deque[float] = deque(maxlen=TICK_WINDOW)
         self.interval_ms: deque[float] = deque(maxlen=TICK_WINDOW)
+        self.engine_ms: deque[float] = deque(maxlen=TICK_WINDOW)  # wall ms of each advance
         self.steps: deque[tuple[int, int]] = deque(maxlen=TICK_WINDOW)  # accepted, rejected
         self._progress: deque[tuple[float, float]] = deque()  # (wall s, simulation s)
         self._last_start = 0.0
@@ -71,7 +72,9 @@ class TickPacer:
         before, live = (sim.accepted_steps, sim.rejected_steps), sim.particles.n
         start = time.perf_counter()
         batch = sim.advance(dt)
-        used = (time.perf_counter() - start) * self.rate  # fraction of the period
+        elapsed = time.perf_counter() - start
+        self.engine_ms.append(1e3 * elapsed)
+        used = elapsed * self.rate  # fraction of the period
         taken = sim.accepted_steps + sim.rejected_steps - sum(before)
         self._pace(used, taken / live if live else 0.0)
         self.steps.append((sim.accepted_steps - before[0], sim.rejected_steps - before[1]))
@@ -112,12 +115,16 @@ class TickPacer:
         return (t1 - t0) / (w1 - w0) if w1 > w0 else 0.0
 
     def figures(self) -> dict[str, float]:
-        """Tick time percentiles, intervals and steps per tick, for /diagnostics."""
+        """Tick and engine time percentiles, intervals, steps per tick and the step's
+        division, for /diagnostics."""
         ticks = np.array(self.tick_ms) if self.tick_ms else np.zeros(1)
         p50, p99 = np.percentile(ticks, [50, 99])
+        engine = np.percentile(np.array(self.engine_ms) if self.engine_ms else np.zeros(1),
+                               [50, 99])
         steps = np.array(self.steps) if self.steps else np.zeros((1, 2))
         intervals = np.array(self.interval_ms) if self.interval_ms else np.zeros(1)
-        return {'tick_ms_p50': p50, 'tick_ms_p99': p99,
+        return {'tick_ms_p50': p50, 'tick_ms_p99': p99, 'engine_ms_p50': engine[0],
+                'engine_ms_p99': engine[1], 'step_division': self.division,
                 'tick_interval_ms_p99': np.percentile(intervals, 99),
                 'tick_interval_ms_max': intervals.max(), 'tick_period_ms': 1e3 / self.rate,
                 'steps_per_tick': steps[:, 0].mean(),
