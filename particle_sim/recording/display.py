@@ -43,7 +43,11 @@ def _palette(fraction: np.ndarray, table: np.ndarray) -> np.ndarray:
     s = np.asarray(fraction, dtype=float) * (len(table) - 1)
     i = np.minimum(s.astype(int), len(table) - 2)
     f = (s - i)[:, None]
-    return ((1 - f) * table[i] + f * table[i + 1]).round().astype(np.uint8)
+    lower, upper = table[i], table[i + 1]  # (1 - f) lower + f upper, without temporaries
+    lower *= 1 - f
+    upper *= f
+    lower += upper
+    return np.rint(lower, out=lower).astype(np.uint8)
 
 
 def diameter_colours(diameters: np.ndarray) -> np.ndarray:
@@ -123,12 +127,14 @@ class Trails:
         self.head = (self.head + 1) % self.length
 
     def segments(self) -> np.ndarray:
-        """(2 s, 3) LINE_LIST endpoints joining consecutive stored positions, m."""
-        ages = np.arange(1, self.length)
-        newer = (self.head - ages) % self.length
-        older = (self.head - ages - 1) % self.length
-        valid = self.filled[None, :] > ages[:, None]
-        return np.stack([self.pos[older][valid], self.pos[newer][valid]], axis=1).reshape(-1, 3)
+        """(2 s, 3) LINE_LIST endpoints joining consecutive stored positions, m: age 1 (the
+        newest segment) of every tracked particle first, then age 2, ...; older point first."""
+        back = self.pos[(self.head - 1 - np.arange(self.length)) % self.length]  # newest first
+        pairs = np.empty((self.length - 1, back.shape[1], 2, 3))
+        pairs[:, :, 0] = back[1:]
+        pairs[:, :, 1] = back[:-1]
+        valid = self.filled[None, :] > np.arange(1, self.length)[:, None]
+        return np.compress(valid.ravel(), pairs.reshape(-1, 6), axis=0).reshape(-1, 3)
 
     def strips(self, limit: int) -> list[np.ndarray]:
         """Polylines (k, 3) m, oldest point first, of at most `limit` of the tracked particles
