@@ -130,7 +130,7 @@ class Trails:
         """(2 s, 3) LINE_LIST endpoints joining consecutive stored positions, m: age 1 (the
         newest segment) of every tracked particle first, then age 2, ...; older point first."""
         back = self.pos[(self.head - 1 - np.arange(self.length)) % self.length]  # newest first
-        pairs = np.empty((self.length - 1, back.shape[1], 2, 3))
+        pairs = np.empty((max(self.length - 1, 0), back.shape[1], 2, 3))
         pairs[:, :, 0] = back[1:]
         pairs[:, :, 1] = back[:-1]
         valid = self.filled[None, :] > np.arange(1, self.length)[:, None]
