@@ -41,6 +41,47 @@ def request_defaults(sc: Scenario) -> RequestDefaults:
         chamber_length_ratio=sc.length_ratio)
 
 
+class AdvanceArrays:
+    """The stepper's per-advance arrays, kept between advances. Made afresh, a tick at 20 000
+    particles allocates ~11 MB (the bounce records 9 MB of it) and writes ~1 MB of it; above the
+    node's fixed mmap threshold (`ros.node_start`) each buffer is a new mapping whose written
+    pages fault in again every tick. Each buffer grows (doubling) to the live count; `arrays(n)` gives C-contiguous views of the first n particles, reset where
+    the kernel reads before it writes. Views are only valid until the next call (EventBatch
+    copies what it keeps)."""
+
+    def __init__(self) -> None:
+        self.capacity, self.slots = 0, 0
+        self._flat: dict[str, np.ndarray] = {}
+
+    @staticmethod
+    def layout(slots: int) -> dict[str, tuple[type, tuple[int, ...]]]:
+        """Each array's dtype and per-particle shape, for `slots` rebound records."""
+        return {'status': (np.int8, ()), 'event_t': (np.float64, ()),
+                'event_state': (np.float64, (6,)), 'outcome': (np.int8, ()),
+                'guard': (np.int8, ()), 't_start': (np.float64, ()),
+                't_reached': (np.float64, ()), 'bounce_count': (np.int64, ()),
+                'bounce_t': (np.float64, (slots,)),
+                'bounce_data': (np.float64, (slots, BOUNCE_FIELDS))}
+
+    def arrays(self, n: int, slots: int) -> dict[str, np.ndarray]:
+        layout = self.layout(slots)
+        if n > self.capacity or slots != self.slots:
+            self.capacity, self.slots = max(n, 2 * self.capacity, 1024), slots
+            self._flat = {k: np.empty(self.capacity * int(np.prod(shape, dtype=int)), dtype)
+                          for k, (dtype, shape) in layout.items()}
+        out = {}
+        for k, (_, shape) in layout.items():
+            flat = self._flat[k][:n * int(np.prod(shape, dtype=int))]
+            out[k] = flat.reshape(shape + (n,)) if k == 'event_state' else \
+                flat.reshape((n,) + shape)
+        out['status'][:] = 0
+        out['outcome'][:] = NO_OUTCOME
+        out['guard'][:] = 0
+        out['t_start'][:] = 0.0
+        out['bounce_count'][:] = 0
+        return out
+
+
 class Simulation:
     """Particles in one chamber flow, advanced on simulation time `t` (s). No ROS, no I/O."""
 
@@ -54,6 +95,7 @@ class Simulation:
         self.rejected_steps = 0
         self._configure()
         self.hot_spots = HotSpotMap.for_scenario(sc)
+        self._work = AdvanceArrays()
 
     def _configure(self) -> None:
         sc = self.scenario
@@ -139,19 +181,15 @@ class Simulation:
         `accepted_steps` and `rejected_steps` grow by the steps this took."""
         ps = self.particles
         n = ps.n
-        status = np.zeros(n, np.int8)
-        event_t = np.zeros(n)
-        event_state = np.zeros((6, n))
-        outcome = np.full(n, NO_OUTCOME, np.int8)
-        guard = np.zeros(n, np.int8)
+        w = self._work.arrays(n, BOUNCE_SLOTS)
+        status, event_t, event_state, outcome, guard = (
+            w['status'], w['event_t'], w['event_state'], w['outcome'], w['guard'])
         bounces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per pass: i, t, data
         if n:
             before = int(ps.steps[:n].sum()), int(ps.rejected[:n].sum())
-            t_start = np.zeros(n)
-            t_reached = np.empty(n)
-            bounce_count = np.zeros(n, np.int64)
-            bounce_t = np.empty((n, BOUNCE_SLOTS))
-            bounce_data = np.empty((n, BOUNCE_SLOTS, BOUNCE_FIELDS))
+            t_start, t_reached = w['t_start'], w['t_reached']
+            bounce_count, bounce_t, bounce_data = (w['bounce_count'], w['bounce_t'],
+                                                   w['bounce_data'])
             while True:  # a particle whose rebound record filled up goes on in another pass
                 stepper.advance_kernel(
                     self._kind, self._prm, self._tab, self._g, self._c, self._walls, ps.state,
