@@ -27,7 +27,7 @@ from particle_sim.ros import intake as intake_module
 from particle_sim.ros.health import health
 from particle_sim.ros.intake import RequestIntake
 from particle_sim.ros.marker_board import MarkerBoard
-from particle_sim.ros.pacing import ENGINE_BUDGET, TickPacer
+from particle_sim.ros.pacing import TickPacer
 
 pytestmark = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
 
@@ -194,8 +194,9 @@ def test_pacer_halves_a_slow_advance_and_reports_the_achieved_factor(monkeypatch
 
 
 class CostlyEngine:
-    """A stand-in engine on a fake clock: each advance of dt takes `cost(dt)` s of wall time and
-    each of its `live` particles (natural + 1) steps, natural = dt / `natural_step`."""
+    """A stand-in engine on a fake clock: each of its `live` particles takes (natural + 1) steps
+    an advance of dt, natural = dt / `natural_step` (the step cut at the advance's end is the
+    + 1), and the advance takes `cost(steps)` s of wall time."""
 
     def __init__(self, monkeypatch, live: int, natural_step: float, cost) -> None:
         self.now = 0.0
@@ -207,8 +208,9 @@ class CostlyEngine:
         self.pacer = TickPacer(self.sim)
 
     def _advance(self, dt: float) -> EventBatch:
-        self.now += self.cost(dt)
-        self.sim.accepted_steps += round(self.sim.particles.n * (dt / self.natural_step + 1))
+        steps = round(self.sim.particles.n * (dt / self.natural_step + 1))
+        self.now += self.cost(steps)
+        self.sim.accepted_steps += steps
         self.sim.t += dt
         return EventBatch.empty(0.1, 0.5)
 
@@ -227,24 +229,21 @@ class CostlyEngine:
 def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits(
         monkeypatch) -> None:
     nominal = 0.01 / 30
-    costs = {'now': 30e-3}  # s per advance at the nominal step; halves with each division
-    engine = CostlyEngine(monkeypatch, 1000, nominal / 3,
-                          lambda dt: costs['now'] * (dt / nominal) ** 0.8)
-    seen = engine.ticks(40)
+    per_step = {'now': 0.9e-6}  # s of wall time per particle-step
+    engine = CostlyEngine(monkeypatch, 10_000, nominal / 3, lambda steps: per_step['now'] * steps)
+    seen = engine.ticks(60)  # 36 ms an advance at the nominal step: 4 steps a particle
     assert seen[:4] == [0, 0, 0, 0] and seen[4] == 1  # judged on five advances, not one
-    assert max(seen) >= 1 and seen[-1] == seen[-2]  # settled where the advance fits the budget
-    settled = seen[-1]
-    assert costs['now'] * 2 ** (-0.8 * settled) * 30 <= ENGINE_BUDGET  # the work fits there
+    assert seen[-20:] == [2] * 20  # settled, not flapping: 22.5 ms at 1/2, 15.75 ms at 1/4
     figures = engine.pacer.figures()
-    assert figures['step_division'] == settled
-    assert figures['engine_ms_p99'] == pytest.approx(30.0)  # the advances before dividing
-    costs['now'] = 5e-3  # the particles left, or the machine got faster: the step comes back
-    assert engine.ticks(10 * (settled + 1))[-1] == 0
+    assert figures['step_division'] == 2
+    assert figures['engine_ms_p99'] == pytest.approx(36.0)  # the advances before dividing
+    per_step['now'] = 0.4e-6  # the machine got faster: 16 ms at the nominal step fits again
+    assert engine.ticks(20)[-1] == 0
 
 
 def test_pacer_ignores_a_single_slow_tick(monkeypatch) -> None:
     spikes = iter([200e-3] + [5e-3] * 100)  # one tick the neighbours took, then a light engine
-    engine = CostlyEngine(monkeypatch, 1000, 1e-4, lambda dt: next(spikes))
+    engine = CostlyEngine(monkeypatch, 1000, 1e-4, lambda steps: next(spikes))
     assert set(engine.ticks(20)) == {0}
 
 

@@ -34,7 +34,6 @@ MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 
 # real-time factor to 1e-9 without making the tick any shorter).
 MIN_STEPS_TO_DIVIDE = 1.5
 PACING_WINDOW = 5  # advances at one step whose median the pacer judges
-RECOVERY = 0.8  # fraction of ENGINE_BUDGET the predicted advance at twice the step must fit in
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 
@@ -92,7 +91,7 @@ class TickPacer:
                 and per_particle > MIN_STEPS_TO_DIVIDE):
             self.division += 1
             self._used.clear()
-        elif self.division > 0 and typical * (2.0 - 1.0 / s) < RECOVERY * ENGINE_BUDGET:
+        elif self.division > 0 and typical * (2.0 - 1.0 / s) <= ENGINE_BUDGET:
             self.division -= 1
             self._used.clear()
 
