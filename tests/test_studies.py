@@ -139,6 +139,26 @@ def test_cli_study_unknown_name_and_one_figure(tmp_path, capsys):
     assert (tmp_path / 'srm_profiles.png').exists() and (tmp_path / 'srm_profiles.csv').exists()
 
 
+def test_study_all_in_worker_processes_writes_what_each_study_writes_alone(tmp_path, capsys):
+    """`study all` runs the studies in two processes: every study's PNG and CSV, the same CSV
+    bytes as the study run alone in this process, and --jobs 0 refused by name."""
+    from particle_sim.studies.registry import STUDIES
+
+    ap = argparse.ArgumentParser()
+    study_cmd.add_parser(ap.add_subparsers())
+    args = ap.parse_args(['study', 'all', '--jobs', '0', '--out', str(tmp_path), '--no-progress'])
+    assert args.func(args) == 2 and 'jobs' in capsys.readouterr().err
+    args = ap.parse_args(['study', 'all', '--jobs', '2', '--out', str(tmp_path / 'all'),
+                          '--no-progress'])
+    assert args.func(args) == 0
+    for name in STUDIES:
+        assert (tmp_path / 'all' / f'{name}.png').stat().st_size > 0, name
+    for name in ('fig3_3', 'fig4_1'):
+        STUDIES[name](tmp_path / 'alone')
+        assert (tmp_path / 'all' / f'{name}.csv').read_bytes() == \
+            (tmp_path / 'alone' / f'{name}.csv').read_bytes()
+
+
 @pytest.mark.parametrize('eps', [0.001, 0.01])
 def test_srm_profiles_viscous_close_to_taylor_culick(tmp_path, eps):
     s = flow_profiles.srm_profiles(tmp_path, epsilons=(0.0, eps))

@@ -20,6 +20,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument('--out', type=Path, default=Path('docs/figures'),
                    help='output directory (default: docs/figures)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--jobs', type=int, default=None,
+                   help='worker processes for "all" (default: one per core; 1: none)')
     p.add_argument('--summary', type=Path, help='also write the studies\' key numbers as JSON')
     p.set_defaults(func=handle, handler=handle)
     return p
@@ -30,8 +32,8 @@ def handle(args: argparse.Namespace) -> int:
     from ..studies.registry import run
     t0 = time.perf_counter()
     try:
-        results = run(args.name, args.out, progress=not args.no_progress)
-    except KeyError as exc:
+        results = run(args.name, args.out, progress=not args.no_progress, jobs=args.jobs)
+    except (KeyError, ValueError) as exc:
         print(exc.args[0], file=sys.stderr)
         return 2
     if args.summary:

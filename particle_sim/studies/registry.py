@@ -1,8 +1,13 @@
-"""Study name -> function(out_dir) writing `name`.png and `name`.csv; `study all` runs them all."""
+"""Study name -> function(out_dir) writing `name`.png and `name`.csv; `study all` runs them all,
+in as many worker processes as there are cores (each study is independent and deterministic,
+and most of a study's time is matplotlib's, which one process runs on one core)."""
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from . import (
     bv_forces,
@@ -38,13 +43,33 @@ STUDIES: dict[str, Callable] = {
 }
 
 
-def run(name: str, out, progress: bool = True) -> dict[str, dict]:
-    """Run study `name` (or every study for 'all') into `out`; returns each study's summary."""
+def run(name: str, out, progress: bool = True, jobs: int | None = None) -> dict[str, dict]:
+    """Run study `name` (or every study for 'all') into `out`, in `jobs` processes (default:
+    one per core; 1: in this process); returns each study's summary, in STUDIES order."""
     if name != 'all' and name not in STUDIES:
         raise KeyError(f'unknown study {name!r}; choose all or one of {", ".join(STUDIES)}')
+    if jobs is not None and jobs < 1:
+        raise ValueError(f'jobs must be at least 1, got {jobs}')
     names = list(STUDIES) if name == 'all' else [name]
+    jobs = min(len(names), jobs or os.cpu_count() or 1)
     from tqdm import tqdm
+    bar = tqdm(total=len(names), desc='studies', unit='figure', disable=not progress)
     results = {}
-    for n in tqdm(names, desc='studies', unit='figure', disable=not progress):
-        results[n] = STUDIES[n](out)
-    return results
+    if jobs == 1:
+        for n in names:
+            results[n] = STUDIES[n](out)
+            bar.update()
+    else:
+        # spawn: a forked child would inherit the parent's threads' state (numba, tqdm)
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context('spawn')) as pool:
+            futures = {pool.submit(_one, n, out): n for n in reversed(names)}  # slowest first
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                bar.update()
+    bar.close()
+    return {n: results[n] for n in names}
+
+
+def _one(name: str, out) -> dict:
+    """One study in a worker process."""
+    return STUDIES[name](out)
