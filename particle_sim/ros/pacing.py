@@ -6,12 +6,13 @@ pacer judges the engine by the median of its last PACING_WINDOW advances at the 
 slow tick, a neighbour's doing on a shared machine, moves nothing): k grows by one when that
 median is over ENGINE_BUDGET of the tick period (unless its particles took fewer than
 MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips periods), and shrinks by one
-when the advance at twice the step is predicted to fit in RECOVERY of the budget. A particle
-taking s steps a tick takes about 2 s - 1 at twice the step (the step cut at the tick's end is
-taken once either way), so the prediction is the median times (2 s - 1) / s. The tick stays
-bounded and the achieved real-time factor in /diagnostics falls instead, and rises again as soon
-as the work allows. (Powers of two, so a re-simulation recovers the exact step from the
-recorded stamps.)
+when the advance at twice the step is predicted to fit in the budget. A particle taking s steps
+a tick takes about 2 s - 1 at twice the step (the step cut at the tick's end is taken once
+either way), so the prediction is the median times (2 s - 1) / s; an advance also costs a little
+per particle whatever its steps, so the prediction errs high and the step does not flap. The
+tick stays bounded and the achieved real-time factor in /diagnostics falls instead, and rises
+again as soon as the work allows. (Powers of two, so a re-simulation recovers the exact step
+from the recorded stamps.)
 """
 
 from __future__ import annotations

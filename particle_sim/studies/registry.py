@@ -62,14 +62,10 @@ def run(name: str, out, progress: bool = True, jobs: int | None = None) -> dict[
     else:
         # spawn: a forked child would inherit the parent's threads' state (numba, tqdm)
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context('spawn')) as pool:
-            futures = {pool.submit(_one, n, out): n for n in reversed(names)}  # slowest first
+            # the trajectory studies at the end are the slowest: they go first
+            futures = {pool.submit(STUDIES[n], out): n for n in reversed(names)}
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
                 bar.update()
     bar.close()
     return {n: results[n] for n in names}
-
-
-def _one(name: str, out) -> dict:
-    """One study in a worker process."""
-    return STUDIES[name](out)
