@@ -46,9 +46,10 @@ class AdvanceArrays:
     particles allocates ~11 MB (the bounce records 9 MB of it) and writes ~1 MB of it; above the
     node's fixed mmap threshold (`ros.node_start`) each buffer is a new mapping whose written
     pages fault in again every tick. Each buffer grows (doubling) to the live count;
-    `arrays(n, slots)` gives C-contiguous views of the first n particles, reset where the kernel
-    reads before it writes. The views are valid until the next call (EventBatch copies what it
-    keeps)."""
+    `arrays(n, slots)` gives C-contiguous views of the first n particles, reset to what the
+    kernel leaves unwritten (the outcome and guard of a fate off the walls; every entry when
+    dt <= 0) or reads first (t_start). The views are valid until the next call (EventBatch
+    copies what it keeps)."""
 
     def __init__(self) -> None:
         self.capacity, self.slots = 0, 0
