@@ -194,9 +194,9 @@ def test_pacer_halves_a_slow_advance_and_reports_the_achieved_factor(monkeypatch
 
 
 class CostlyEngine:
-    """A stand-in engine on a fake clock: each of its `live` particles takes (natural + 1) steps
-    an advance of dt, natural = dt / `natural_step` (the step cut at the advance's end is the
-    + 1), and the advance takes `cost(steps)` s of wall time."""
+    """A stand-in engine on a fake clock: each of its `live` particles takes dt / `natural_step`
+    steps an advance of dt (the tracer runs past the advance's end rather than cutting a step
+    there), and the advance takes `cost(steps)` s of wall time."""
 
     def __init__(self, monkeypatch, live: int, natural_step: float, cost) -> None:
         self.now = 0.0
@@ -208,7 +208,7 @@ class CostlyEngine:
         self.pacer = TickPacer(self.sim)
 
     def _advance(self, dt: float) -> EventBatch:
-        steps = round(self.sim.particles.n * (dt / self.natural_step + 1))
+        steps = round(self.sim.particles.n * dt / self.natural_step)
         self.now += self.cost(steps)
         self.sim.accepted_steps += steps
         self.sim.t += dt
@@ -229,15 +229,16 @@ class CostlyEngine:
 def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits(
         monkeypatch) -> None:
     nominal = 0.01 / 30
-    per_step = {'now': 0.9e-6}  # s of wall time per particle-step
-    engine = CostlyEngine(monkeypatch, 10_000, nominal / 3, lambda steps: per_step['now'] * steps)
-    seen = engine.ticks(60)  # 36 ms an advance at the nominal step: 4 steps a particle
+    per_step = {'now': 0.9e-6}  # s of wall time per particle-step, beside 1 ms per advance
+    engine = CostlyEngine(monkeypatch, 10_000, nominal / 4,
+                          lambda steps: per_step['now'] * steps + 1e-3)
+    seen = engine.ticks(60)  # 37 ms an advance at the nominal step: 4 steps a particle
     assert seen[:4] == [0, 0, 0, 0] and seen[4] == 1  # judged on five advances, not one
-    assert seen[-20:] == [2] * 20  # settled, not flapping: 22.5 ms at 1/2, 15.75 ms at 1/4
+    assert seen[-20:] == [2] * 20  # settled, not flapping: 19 ms at 1/2, 10 ms at 1/4
     figures = engine.pacer.figures()
     assert figures['step_division'] == 2
-    assert figures['engine_ms_p99'] == pytest.approx(36.0)  # the advances before dividing
-    per_step['now'] = 0.4e-6  # the machine got faster: 16 ms at the nominal step fits again
+    assert figures['engine_ms_p99'] == pytest.approx(37.0)  # the advances before dividing
+    per_step['now'] = 0.35e-6  # the machine got faster: 15 ms at the nominal step fits again
     assert engine.ticks(20)[-1] == 0
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .stepper import MEMO_SIZE
+
 MAX_LABELS = 4096  # distinct labels held at once; labels of particles gone are then forgotten
 
 
@@ -20,13 +22,17 @@ class ParticleSet:
     `density` (kg/m^3), `ids` (uint32, unique per run), `label` (int32 index into `labels`),
     `t_injected` (s); the tracer's per-particle state: `step` (s, the next step; 0 = not yet
     started), `error` (the last accepted error norm), `steps` and `rejected` (accepted and
-    rejected steps so far) and `rebounds` (wall rebounds so far). Only the first `n` columns are
-    live."""
+    rejected steps so far), `rebounds` (wall rebounds so far), and its memory of the last step
+    between advances (`memo`, rows of `stepper.MEMO_SIZE`; `lead`, s: how far past the state's
+    time that step reaches, < 0 for none: a new particle, or one to start afresh from
+    `state`). Only the first `n` columns (rows of `memo`) are live."""
 
-    _PER_PARTICLE = {'diameter': np.float64, 'density': np.float64, 'ids': np.uint32,
-                     'label': np.int32, 't_injected': np.float64, 'step': np.float64,
-                     'error': np.float64, 'steps': np.int64, 'rejected': np.int64,
-                     'rebounds': np.int64}
+    _PER_PARTICLE = {'diameter': (np.float64, ()), 'density': (np.float64, ()),
+                     'ids': (np.uint32, ()), 'label': (np.int32, ()),
+                     't_injected': (np.float64, ()), 'step': (np.float64, ()),
+                     'error': (np.float64, ()), 'steps': (np.int64, ()),
+                     'rejected': (np.int64, ()), 'rebounds': (np.int64, ()),
+                     'lead': (np.float64, ()), 'memo': (np.float64, (MEMO_SIZE,))}
 
     def __init__(self, max_particles: int, capacity: int = 1024):
         self.max_particles = int(max_particles)
@@ -40,7 +46,8 @@ class ParticleSet:
         old = getattr(self, 'state', None)
         n = self.n
         state = np.zeros((6, capacity))
-        fresh = {name: np.zeros(capacity, dtype) for name, dtype in self._PER_PARTICLE.items()}
+        fresh = {name: np.zeros((capacity,) + shape, dtype)
+                 for name, (dtype, shape) in self._PER_PARTICLE.items()}
         if old is not None:
             state[:, :n] = self.state[:, :n]
             for name, arr in fresh.items():
@@ -89,6 +96,7 @@ class ParticleSet:
         self.t_injected[sl] = t
         for arr in (self.step, self.error, self.steps, self.rejected, self.rebounds):
             arr[sl] = 0
+        self.lead[sl] = -1.0
         self.n += k
         self.next_id += k
         return ids
@@ -102,6 +110,11 @@ class ParticleSet:
             arr = getattr(self, name)
             arr[:m] = arr[keep]
         self.n = m
+
+    def forget_steps(self) -> None:
+        """Every live particle starts its next advance afresh from `state` (after a change of
+        the physics, whose remembered steps no longer hold)."""
+        self.lead[:self.n] = -1.0
 
     def clear(self) -> None:
         """Remove every particle (ids keep counting up)."""

@@ -120,6 +120,7 @@ class Simulation:
         self._g = g
         self._walls = walls.wall_settings(sc)
         self.particles.max_particles = p['max_particles']
+        self.particles.forget_steps()
 
     def update(self, changes: dict[str, Any]) -> None:
         """Change parameters at run time (validated; nothing changes if one is refused)."""
@@ -195,9 +196,9 @@ class Simulation:
             while True:  # a particle whose rebound record filled up goes on in another pass
                 stepper.advance_kernel(
                     self._kind, self._prm, self._tab, self._g, self._c, self._walls, ps.state,
-                    ps.diameter, ps.density, ps.step, ps.error, ps.steps, ps.rejected,
-                    ps.rebounds, n, float(dt), t_start, status, event_t, event_state, outcome,
-                    guard, t_reached, bounce_count, bounce_t, bounce_data)
+                    ps.memo, ps.lead, ps.diameter, ps.density, ps.step, ps.error, ps.steps,
+                    ps.rejected, ps.rebounds, n, float(dt), t_start, status, event_t,
+                    event_state, outcome, guard, t_reached, bounce_count, bounce_t, bounce_data)
                 recorded = (np.arange(BOUNCE_SLOTS) < bounce_count[:, None]) & \
                     (t_start < dt)[:, None]  # (n, slots): this pass's rebounds
                 if recorded.any():

@@ -92,6 +92,7 @@ from ..flows.axisymmetric import (
     UX,
     UY,
     UZ,
+    N_SAMPLE,
     cartesian_sample,
     cartesian_velocity,
     meridional_sample,
@@ -133,6 +134,15 @@ MAX_REJECTIONS = 60  # rejected steps in a row before the particle is INVALID
 # PI step-size controller (Gustafsson): exponents 0.7/k and 0.4/k for an error of order k = 4.
 SAFETY, ALPHA, BETA, MIN_FACTOR, MAX_FACTOR = 0.9, 0.175, 0.1, 0.2, 5.0
 TWO_PI = 2.0 * math.pi
+# The tracer's memory of a particle between calls (`ParticleSet.memo`, one row per particle):
+# its last accepted step, for the dense output (frame form, angle phi, r_n, spin; frozen drag
+# slope lam; length h; start state; N at the start, at stage 5 (h / 2) and at the result), the
+# state the next step starts from (its frame angle, state, gas sample and drag rate there) and
+# the chamber-frame state the call left in `state` (the memory holds while that is unchanged).
+(M_FORM, M_PHI, M_RN, M_SPIN, M_LAM, M_H) = range(6)
+M_START, M_N1, M_N5, M_NEND = 6, 12, 18, 24
+M_PHI_NEXT, M_NEXT, M_SAMPLE, M_RATE, M_OUT = 30, 31, 37, 52, 53
+MEMO_SIZE = 59
 
 
 @njit(cache=True, inline='always')
@@ -288,8 +298,9 @@ def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     Each coefficient a_ij(hL), b_j(hL) is a combination of phi_k(c hL), and for the block
     L = [[0, -1], [0, -lam]] phi_k(c hL) = [[1/k!, -c h phi_{k+1}(c z)], [0, phi_k(c z)]],
     z = -lam h: the weights below are (h a_x, h beta, h a_w) of N_x and N_w in the position and
-    slip of each stage. Returns the new state and, for the error estimate, the fourth stage's N
-    (the stage at t + h) and its weights in the result.
+    slip of each stage. Returns the new state; for the error estimate, the fourth stage's N
+    (the stage at t + h); for the dense output, the fifth's (at t + h / 2); and the fourth's
+    weights in the result.
     """
     e2, q1, q2, q3, q4 = _phi(-0.5 * lam * h)  # phi_k(c z), c = 1/2
     e1, p1, p2, p3, p4 = _phi(-lam * h)  # phi_k(z)
@@ -318,7 +329,7 @@ def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     f4 = _stage(kind, prm, tab, g, coef, c, lam, fr, h, _plus(_plus(full, k41, f1), k42, s23))
     f5 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh,
                 _plus(_plus(_plus(half, k51, f1), k52, s23), k54, f4))
-    return _plus(_plus(_plus(full, kb1, f1), kb4, f4), kb5, f5), f4, kb4
+    return _plus(_plus(_plus(full, kb1, f1), kb4, f4), kb5, f5), f4, f5, kb4
 
 
 @njit(cache=True)
@@ -485,8 +496,8 @@ def _from_cartesian(kind, prm, tab, g, sv):
 
 @njit(cache=True)
 def _to_cartesian(fr, p, smp, tau):
-    """The chamber-frame state (x, v), SI, of state p (gas sample `smp`) tau (s) into the step
-    of frame fr."""
+    """The chamber-frame state (x, v), SI, of state p (gas sample `smp`, or just the gas
+    velocity there) tau (s) into the step of frame fr."""
     alpha = _frame_angle(fr, p, tau)
     px, py = (p[0], 0.0) if fr[0] == MERIDIONAL else (p[0], p[1])
     vx, vy, vz = smp[UX] - p[3], smp[UY] - p[4], smp[UZ] - p[5]
@@ -495,10 +506,85 @@ def _to_cartesian(fr, p, smp, tau):
             vz)
 
 
+@njit(cache=True, inline='always')
+def _dense_pair(memo, i, k, tau, ex, p1, p2, p3, p4):
+    """Component k of _dense: (position, slip)."""
+    h = memo[i, M_H]
+    x0, w0 = memo[i, M_START + k], memo[i, M_START + 3 + k]
+    a_x, a_w = memo[i, M_N1 + k], memo[i, M_N1 + 3 + k]
+    m_x, m_w = memo[i, M_N5 + k], memo[i, M_N5 + 3 + k]
+    e_x, e_w = memo[i, M_NEND + k], memo[i, M_NEND + 3 + k]
+    b_x, b_w = (4.0 * m_x - 3.0 * a_x - e_x) / h, (4.0 * m_w - 3.0 * a_w - e_w) / h
+    c_x, c_w = 2.0 * (a_x - 2.0 * m_x + e_x) / (h * h), 2.0 * (a_w - 2.0 * m_w + e_w) / (h * h)
+    w = ex * w0 + tau * (p1 * a_w + tau * (p2 * b_w + 2.0 * tau * p3 * c_w))
+    x = (x0 + tau * (a_x - p1 * w0 - tau * p2 * a_w)
+         + tau * tau * (0.5 * b_x - tau * p3 * b_w)
+         + 2.0 * tau * tau * tau * (c_x / 6.0 - tau * p4 * c_w))
+    return x, w
+
+
 @njit(cache=True)
-def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t0, step, error,
-                 steps, rejected, rebounds, status, event_t, event_state, outcome, guard,
-                 t_reached, bounce_count, bounce_t, bounce_data):
+def _dense(memo, i, tau):
+    """The state (position, slip) tau (s) into particle i's remembered step, in that step's
+    frame (docs/TRACER.md, "Dense output"): N as the quadratic A + B s + C s^2 through its
+    values at the step's start, at stage 5 (h / 2) and at the result, integrated with the
+    linear part exactly, u(tau) = exp(tau L) u_n + tau phi_1(tau L) A + tau^2 phi_2(tau L) B
+    + 2 tau^3 phi_3(tau L) C."""
+    ex, p1, p2, p3, p4 = _phi(-memo[i, M_LAM] * tau)
+    x0, w0 = _dense_pair(memo, i, 0, tau, ex, p1, p2, p3, p4)
+    x1, w1 = _dense_pair(memo, i, 1, tau, ex, p1, p2, p3, p4)
+    x2, w2 = _dense_pair(memo, i, 2, tau, ex, p1, p2, p3, p4)
+    return x0, x1, x2, w0, w1, w2
+
+
+@njit(cache=True)
+def _dense_output(kind, prm, tab, g, memo, i, tau):
+    """The chamber-frame state (x, v), SI, tau (s) into particle i's remembered step."""
+    fr = (int(memo[i, M_FORM]), memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN])
+    p = _dense(memo, i, tau)  # at (r, 0, z) the Cartesian gas velocity is the local one
+    gas = flow_velocity(kind, prm, tab, g, p[0], p[1] if fr[0] == CARTESIAN else 0.0, p[2])
+    return _to_cartesian(fr, p, gas, tau)
+
+
+@njit(cache=True)
+def _remember_step(memo, i, fr, lam, h, s, f1, f5, f_end):
+    """Keep particle i's accepted step for _dense (the layout of MEMO_SIZE)."""
+    memo[i, M_FORM], memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN] = fr
+    memo[i, M_LAM], memo[i, M_H] = lam, h
+    for k in range(6):
+        memo[i, M_START + k] = s[k]
+        memo[i, M_N1 + k] = f1[k]
+        memo[i, M_N5 + k] = f5[k]
+        memo[i, M_NEND + k] = f_end[k]
+
+
+@njit(cache=True)
+def _remember_next(memo, state, i, form, phi, s, smp, rate, out):
+    """Keep what particle i's next step starts from (form, frame angle, state, gas sample, drag
+    rate), and write the chamber-frame state `out` to state and memory."""
+    memo[i, M_FORM], memo[i, M_PHI_NEXT], memo[i, M_RATE] = form, phi, rate
+    for k in range(6):
+        memo[i, M_NEXT + k] = s[k]
+        memo[i, M_OUT + k] = out[k]
+        state[k, i] = out[k]
+    for k in range(N_SAMPLE):
+        memo[i, M_SAMPLE + k] = smp[k]
+
+
+@njit(cache=True)
+def _recalled(memo, state, i):
+    """Whether particle i's memory holds: its chamber-frame state is the one the last call
+    left (anything else, a new particle or a state written from outside, starts afresh)."""
+    for k in range(6):
+        if state[k, i] != memo[i, M_OUT + k]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, density, dt, t0,
+                 step, error, steps, rejected, rebounds, status, event_t, event_state, outcome,
+                 guard, t_reached, bounce_count, bounce_t, bounce_data):
     sv = (state[0, i], state[1, i], state[2, i], state[3, i], state[4, i], state[5, i])
     sound = 0.0 < diameter < math.inf and 0.0 < density < math.inf
     for k in range(6):
@@ -511,11 +597,31 @@ def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t
     z_head = g[SURFACE_CONTACT] * 0.5 * diameter
     length = g[LENGTH]
     r_axis = g[AXIS_RADIUS]
-    form, phi, s, smp0 = _from_cartesian(kind, prm, tab, g, sv)
+    t = t0
+    if t0 == 0.0 and lead[i] >= 0.0 and _recalled(memo, state, i):
+        t = lead[i]  # the particle is already there: its remembered step ends at lead
+        if dt - t <= 1e-14 * dt:  # and this call ends inside that step: its dense output
+            out = _dense_output(kind, prm, tab, g, memo, i, dt - (t - memo[i, M_H]))
+            lead[i] = max(t - dt, 0.0)
+            for k in range(6):
+                memo[i, M_OUT + k] = out[k]
+                state[k, i] = out[k]
+            return
+        form, phi = int(memo[i, M_FORM]), memo[i, M_PHI_NEXT]
+        s = (memo[i, M_NEXT], memo[i, M_NEXT + 1], memo[i, M_NEXT + 2], memo[i, M_NEXT + 3],
+             memo[i, M_NEXT + 4], memo[i, M_NEXT + 5])
+        smp0 = (memo[i, M_SAMPLE], memo[i, M_SAMPLE + 1], memo[i, M_SAMPLE + 2],
+                memo[i, M_SAMPLE + 3], memo[i, M_SAMPLE + 4], memo[i, M_SAMPLE + 5],
+                memo[i, M_SAMPLE + 6], memo[i, M_SAMPLE + 7], memo[i, M_SAMPLE + 8],
+                memo[i, M_SAMPLE + 9], memo[i, M_SAMPLE + 10], memo[i, M_SAMPLE + 11],
+                memo[i, M_SAMPLE + 12], memo[i, M_SAMPLE + 13], memo[i, M_SAMPLE + 14])
+        rate0 = memo[i, M_RATE]
+    else:
+        form, phi, s, smp0 = _from_cartesian(kind, prm, tab, g, sv)
+        rate0 = drag_rate(coef, c, s[3], s[4], s[5])
+    lead[i] = -1.0
     h = step[i] if step[i] > 0.0 else _initial_step(g, smp0)
     err_prev = error[i] if error[i] > 0.0 else 1.0
-    rate0 = drag_rate(coef, c, s[3], s[4], s[5])
-    t = t0
     while dt - t > 1e-14 * dt:
         r2 = _radius2(form, s)
         if form == MERIDIONAL and r2 < r_axis * r_axis:  # (r, 0, z) is Cartesian at phi
@@ -531,16 +637,17 @@ def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t
         lam = drag_slope(coef, rate0)
         f1 = _derivative(smp0, coef, c, lam, rate0, s, fr, 0.0)
         misses = 0
-        smp1, rate1 = smp0, rate0
+        cut = False  # the step ends at the call's end (a crossing found past it)
+        smp1, rate1, f_end = smp0, rate0, f1
         while True:  # until a step is accepted: finite, within the tolerance, any crossing located
-            h_try = min(h, dt - t)
-            e, f4, kb4 = etd_step(kind, prm, tab, g, coef, c, lam, fr, h_try, f1, s)
+            h_try = min(h, dt - t) if cut else h
+            e, f4, f5, kb4 = etd_step(kind, prm, tab, g, coef, c, lam, fr, h_try, f1, s)
             err = math.inf
             if _finite(e):
                 smp1 = flow_sample(kind, prm, tab, g, form, e[0], e[1], e[2])
                 rate1 = drag_rate(coef, c, e[3], e[4], e[5])
-                err = _error_norm(g, lam, f4, _derivative(smp1, coef, c, lam, rate1, e, fr,
-                                                          h_try), kb4)
+                f_end = _derivative(smp1, coef, c, lam, rate1, e, fr, h_try)
+                err = _error_norm(g, lam, f4, f_end, kb4)
             which, best = ALIVE, h_try
             if err <= 1.0:
                 which = _crossed(form, e, r_wall, z_head, length)
@@ -549,6 +656,9 @@ def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t
                 best, which, e, smp1 = _first_crossing(kind, prm, tab, g, coef, c, lam, fr,
                                                        h_try, f1, s, e, r_wall, z_head, length,
                                                        walls)
+                if which != INVALID and t + best > dt and not cut:
+                    cut = True  # past the call's end: the step is retaken up to it
+                    continue
                 if which != INVALID:
                     break
             misses += 1
@@ -592,17 +702,29 @@ def _advance_one(kind, prm, tab, g, c, walls, state, i, diameter, density, dt, t
             _finish(i, which, t + best, _to_cartesian(fr, e, smp1, best), status, event_t,
                     event_state)
             return
-        t += h_try
-        phi = _wrap(_frame_angle(fr, e, h_try))
-        s = (e[0], 0.0, e[2], e[3], e[4], e[5]) if form == MERIDIONAL else e
-        smp0, rate0 = smp1, rate1
         if h_try == h:  # a step cut short by the call's end keeps the controller's proposal
             h = h_try * (_controller_factor(err, err_prev) if misses == 0 else
                          min(1.0, _controller_factor(err, err_prev)))
             err_prev = max(err, 1e-4)
-    sv = _to_cartesian((form, phi, s[0], 0.0), s, smp0, 0.0)
-    for k in range(6):
-        state[k, i] = sv[k]
+        phi_next = _wrap(_frame_angle(fr, e, h_try))
+        s_next = (e[0], 0.0, e[2], e[3], e[4], e[5]) if form == MERIDIONAL else e
+        if t + h_try > dt:  # past the call's end: the state there is the step's dense output
+            _remember_step(memo, i, fr, lam, h_try, s, f1, f5, f_end)
+            _remember_next(memo, state, i, form, phi_next, s_next, smp1, rate1,
+                           _dense_output(kind, prm, tab, g, memo, i, dt - t))
+            lead[i] = t + h_try - dt
+            step[i] = h
+            error[i] = err_prev
+            return
+        t += h_try
+        phi, s, smp0, rate0 = phi_next, s_next, smp1, rate1
+    out = _to_cartesian((form, phi, s[0], 0.0), s, smp0, 0.0)
+    if t_reached[i] < dt:  # paused: the next pass starts from the chamber-frame state
+        for k in range(6):
+            state[k, i] = out[k]
+    else:
+        _remember_next(memo, state, i, form, phi, s, smp0, rate0, out)
+        lead[i] = 0.0
     step[i] = h
     error[i] = err_prev
 
@@ -669,9 +791,9 @@ def _finish(i, which, t, e, status, event_t, event_state):
 
 
 @njit(parallel=True, cache=True)
-def advance_kernel(kind, prm, tab, g, c, walls, state, diameter, density, step, error, steps,
-                   rejected, rebounds, n, dt, t_start, status, event_t, event_state, outcome,
-                   guard, t_reached, bounce_count, bounce_t, bounce_data):
+def advance_kernel(kind, prm, tab, g, c, walls, state, memo, lead, diameter, density, step,
+                   error, steps, rejected, rebounds, n, dt, t_start, status, event_t,
+                   event_state, outcome, guard, t_reached, bounce_count, bounce_t, bounce_data):
     """Advance particles [0, n) from time offset t_start (s; those at dt or beyond are
     skipped) to dt seconds; finished ones get a status and event data (time offset from the
     call's start, s; state at the event) and, at a wall, the wall model's `outcome` and Zeno
@@ -685,10 +807,10 @@ def advance_kernel(kind, prm, tab, g, c, walls, state, diameter, density, step, 
             status[i] = ALIVE
             t_reached[i] = dt
             bounce_count[i] = 0
-            _advance_one(kind, prm, tab, g, c, walls, state, i, diameter[i], density[i], dt,
-                         t_start[i], step, error, steps, rejected, rebounds, status, event_t,
-                         event_state, outcome, guard, t_reached, bounce_count, bounce_t,
-                         bounce_data)
+            _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter[i],
+                         density[i], dt, t_start[i], step, error, steps, rejected, rebounds,
+                         status, event_t, event_state, outcome, guard, t_reached, bounce_count,
+                         bounce_t, bounce_data)
 
 
 @njit(parallel=True, cache=True)

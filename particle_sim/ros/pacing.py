@@ -6,10 +6,11 @@ pacer judges the engine by the median of its last PACING_WINDOW advances at the 
 slow tick, a neighbour's doing on a shared machine, moves nothing): k grows by one when that
 median is over ENGINE_BUDGET of the tick period (unless its particles took fewer than
 MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips periods), and shrinks by one
-when the advance at twice the step is predicted to fit in the budget. A particle taking s steps
-a tick takes about 2 s - 1 at twice the step (the step cut at the tick's end is taken once
-either way), so the prediction is the median times (2 s - 1) / s; an advance also costs a little
-per particle whatever its steps, so the prediction errs high and the step does not flap. The
+when the advance at twice the step is predicted to fit in the budget. The tracer keeps each
+particle's own steps whatever the ticks (it runs past a tick's end and publishes its dense output,
+`engine.stepper`), so twice the step takes twice the steps and the prediction is twice the
+median; an advance also costs a little per particle whatever its steps (that output), so the
+prediction errs high and the step does not flap. The
 tick stays bounded and the achieved real-time factor in /diagnostics falls instead, and rises
 again as soon as the work allows. (Powers of two, so a re-simulation recovers the exact step
 from the recorded stamps.)
@@ -29,10 +30,11 @@ from ..engine.simulation import Simulation
 REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
 ENGINE_BUDGET = 0.5  # fraction of the tick period the engine may take to advance
 MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 2^this
-# Tracer steps per particle in an advance below which a shorter advance saves nothing: every
-# particle takes at least one step to reach the tick's time (bench/soak.py: at ~15 000 live
-# particles one step each filled the budget, and shortening the advance drove the achieved
-# real-time factor to 1e-9 without making the tick any shorter).
+# Tracer steps per particle in an advance below which a shorter advance saves little: what is
+# left is the cost of each particle's state at the tick's time, whatever its steps (bench/soak.py,
+# when every tick still cut each particle's step at its end: at ~15 000 live particles one step
+# each filled the budget, and shortening the advance drove the achieved real-time factor to 1e-9
+# without making the tick any shorter).
 MIN_STEPS_TO_DIVIDE = 1.5
 PACING_WINDOW = 5  # advances at one step whose median the pacer judges
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
@@ -87,12 +89,11 @@ class TickPacer:
         if len(self._used) < PACING_WINDOW:
             return
         typical = statistics.median(self._used)
-        s = max(per_particle, 1.0)
         if (typical > ENGINE_BUDGET and self.division < MAX_TICK_DIVISION
                 and per_particle > MIN_STEPS_TO_DIVIDE):
             self.division += 1
             self._used.clear()
-        elif self.division > 0 and typical * (2.0 - 1.0 / s) <= ENGINE_BUDGET:
+        elif self.division > 0 and 2.0 * typical <= ENGINE_BUDGET:
             self.division -= 1
             self._used.clear()
 
