@@ -62,9 +62,18 @@ state or a non-positive size or density, leaves as INVALID.
 
 The gas is read from `profile_table` (the exact profiles, interpolated to ~1e-12).
 
-All arrays SI: state (6, n) rows x, y, z (m), vx, vy, vz (m/s) in the chamber frame: the
-Cartesian state is converted to the tracer's form at the start of each `advance_kernel` call and
-back at its end (and at events).
+A call does not cut a particle's last step at its end: the step that carries the particle past
+the call's end is remembered (`memo`, `lead`: layout at MEMO_SIZE), the state at the call's end
+is that step's dense output (`_dense`: the linear part exactly, N as the quadratic through its
+values at the step's start, middle and result), and the next call goes on from where the step
+ended. A particle's steps thus do not depend on how its time is split into calls. A crossing
+past the call's end is not taken: that step is retaken up to the call's end. The memory is used
+only while the particle's chamber-frame state is the one the call left; otherwise (a new
+particle, a state written from outside, a change of the physics: lead < 0) the state is
+converted to the tracer's form afresh.
+
+All arrays SI: state (6, n) rows x, y, z (m), vx, vy, vz (m/s) in the chamber frame, the state
+at the call's end (and at events).
 """
 
 from __future__ import annotations
