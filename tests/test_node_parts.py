@@ -229,16 +229,17 @@ class CostlyEngine:
 def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits(
         monkeypatch) -> None:
     nominal = 0.01 / 30
-    per_step = {'now': 0.9e-6}  # s of wall time per particle-step, beside 1 ms per advance
+    # s of wall time per particle-step, and per advance whatever the steps (0.7 steps a particle)
+    cost = {'step': 0.9e-6, 'advance': 6.3e-3}
     engine = CostlyEngine(monkeypatch, 10_000, nominal / 4,
-                          lambda steps: per_step['now'] * steps + 1e-3)
-    seen = engine.ticks(60)  # 37 ms an advance at the nominal step: 4 steps a particle
+                          lambda steps: cost['step'] * steps + cost['advance'])
+    seen = engine.ticks(60)  # 42.3 ms an advance at the nominal step: 4 steps a particle
     assert seen[:4] == [0, 0, 0, 0] and seen[4] == 1  # judged on five advances, not one
-    assert seen[-20:] == [2] * 20  # settled, not flapping: 19 ms at 1/2, 10 ms at 1/4
+    assert seen[-20:] == [2] * 20  # settled, not flapping: 24.3 ms at 1/2, 15.3 ms at 1/4
     figures = engine.pacer.figures()
     assert figures['step_division'] == 2
-    assert figures['engine_ms_p99'] == pytest.approx(37.0)  # the advances before dividing
-    per_step['now'] = 0.35e-6  # the machine got faster: 15 ms at the nominal step fits again
+    assert figures['engine_ms_p99'] == pytest.approx(42.3)  # the advances before dividing
+    cost.update(step=0.3e-6, advance=2.5e-3)  # the machine got faster: 14.5 ms fits again
     assert engine.ticks(20)[-1] == 0
 
 

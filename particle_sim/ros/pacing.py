@@ -8,9 +8,11 @@ median is over ENGINE_BUDGET of the tick period (unless its particles took fewer
 MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips periods), and shrinks by one
 when the advance at twice the step is predicted to fit in the budget. The tracer keeps each
 particle's own steps whatever the ticks (it runs past a tick's end and publishes its dense output,
-`engine.stepper`), so twice the step takes twice the steps and the prediction is twice the
-median; an advance also costs a little per particle whatever its steps (that output), so the
-prediction errs high and the step does not flap. The
+`engine.stepper`), so twice the step takes twice the steps, and an advance costs each particle
+about OUTPUT_STEPS steps' worth whatever its steps (that output): a particle taking s steps a
+tick costs s + q now and 2 s + q at twice the step, and the prediction is the median times
+(2 s + q) / (s + q). q is set below the measured cost, so the prediction errs high and the step
+does not flap. The
 tick stays bounded and the achieved real-time factor in /diagnostics falls instead, and rises
 again as soon as the work allows. (Powers of two, so a re-simulation recovers the exact step
 from the recorded stamps.)
@@ -37,6 +39,10 @@ MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 
 # without making the tick any shorter).
 MIN_STEPS_TO_DIVIDE = 1.5
 PACING_WINDOW = 5  # advances at one step whose median the pacer judges
+# What an advance costs a particle whatever its steps, in steps (the dense output, the state's
+# conversion): measured 0.68-0.74 (1-50 um mix, 1/3 ms ticks, advances without steps against
+# ticks with them); the prediction takes less, so it errs high.
+OUTPUT_STEPS = 0.5
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 
@@ -93,7 +99,8 @@ class TickPacer:
                 and per_particle > MIN_STEPS_TO_DIVIDE):
             self.division += 1
             self._used.clear()
-        elif self.division > 0 and 2.0 * typical <= ENGINE_BUDGET:
+        elif (self.division > 0 and typical * (2.0 * per_particle + OUTPUT_STEPS)
+              <= ENGINE_BUDGET * (per_particle + OUTPUT_STEPS)):
             self.division -= 1
             self._used.clear()
 
