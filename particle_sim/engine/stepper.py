@@ -601,13 +601,9 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
     if not sound:  # a state or property the physics cannot take: removed before any step
         _finish(i, INVALID, t0, sv, status, event_t, event_state)
         return
-    coef = particle_coefficients(diameter, density, c)
-    r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
-    z_head = g[SURFACE_CONTACT] * 0.5 * diameter
-    length = g[LENGTH]
-    r_axis = g[AXIS_RADIUS]
     t = t0
-    if t0 == 0.0 and lead[i] >= 0.0 and _recalled(memo, state, i):
+    recalled = t0 == 0.0 and lead[i] >= 0.0 and _recalled(memo, state, i)
+    if recalled:
         t = lead[i]  # the particle is already there: its remembered step ends at lead
         if dt - t <= 1e-14 * dt:  # and this call ends inside that step: its dense output
             out = _dense_output(kind, prm, tab, g, memo, i, dt - (t - memo[i, M_H]))
@@ -627,7 +623,13 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
         rate0 = memo[i, M_RATE]
     else:
         form, phi, s, smp0 = _from_cartesian(kind, prm, tab, g, sv)
+    coef = particle_coefficients(diameter, density, c)  # not needed by a dense output alone
+    if not recalled:
         rate0 = drag_rate(coef, c, s[3], s[4], s[5])
+    r_wall = g[WALL_RADIUS] - g[SURFACE_CONTACT] * 0.5 * diameter
+    z_head = g[SURFACE_CONTACT] * 0.5 * diameter
+    length = g[LENGTH]
+    r_axis = g[AXIS_RADIUS]
     lead[i] = -1.0
     h = step[i] if step[i] > 0.0 else _initial_step(g, smp0)
     err_prev = error[i] if error[i] > 0.0 else 1.0

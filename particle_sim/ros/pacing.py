@@ -39,10 +39,10 @@ MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 
 # without making the tick any shorter).
 MIN_STEPS_TO_DIVIDE = 1.5
 PACING_WINDOW = 5  # advances at one step whose median the pacer judges
-# What an advance costs a particle whatever its steps, in steps (the dense output, the state's
-# conversion): measured 0.68-0.74 (1-50 um mix, 1/3 ms ticks, advances without steps against
-# ticks with them); the prediction takes less, so it errs high.
-OUTPUT_STEPS = 0.5
+# What an advance costs a particle whatever its steps, in steps (the dense output): measured
+# 0.45-0.57 (1-50 um mix, 1/3 ms ticks, advances without steps against ticks with them); the
+# prediction takes less, so it errs high.
+OUTPUT_STEPS = 0.4
 TICK_WINDOW = 300  # ticks in the tick-time percentiles
 RTF_WINDOW = 2.0  # s of wall time for the achieved real-time factor
 
