@@ -713,7 +713,7 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
             _finish(i, which, t + best, _to_cartesian(fr, e, smp1, best), status, event_t,
                     event_state)
             return
-        if h_try == h:  # a step cut short by the call's end keeps the controller's proposal
+        if h_try == h:  # a step retaken up to the call's end keeps the controller's proposal
             h = h_try * (_controller_factor(err, err_prev) if misses == 0 else
                          min(1.0, _controller_factor(err, err_prev)))
             err_prev = max(err, 1e-4)
