@@ -12,10 +12,9 @@ particle's own steps whatever the ticks (it runs past a tick's end and publishes
 about OUTPUT_STEPS steps' worth whatever its steps (that output): a particle taking s steps a
 tick costs s + q now and 2 s + q at twice the step, and the prediction is the median times
 (2 s + q) / (s + q). q is set below the measured cost, so the prediction errs high and the step
-does not flap. The
-tick stays bounded and the achieved real-time factor in /diagnostics falls instead, and rises
-again as soon as the work allows. (Powers of two, so a re-simulation recovers the exact step
-from the recorded stamps.)
+does not flap. The tick stays bounded and the achieved real-time factor in /diagnostics falls
+instead, and rises again as soon as the work allows. (Powers of two, so a re-simulation recovers
+the exact step from the recorded stamps.)
 """
 
 from __future__ import annotations
