@@ -142,6 +142,9 @@ class RecordingSession:
         self._warn, self._info = warn, info
         self._thinner = FrameThinner()
         self.bag = open_bag(params, compression)
+        # splits the disk budget deleted, as announced on ~/events (the writer thread deletes
+        # them; /diagnostics counts what the events have said, so the two agree)
+        self._deleted_reported = 0
         self.rrd = None
         if params['record.rrd'] or params['record.web_port']:
             from .rerun_recorder import RerunRecorder, web_viewer_url
@@ -261,7 +264,10 @@ class RecordingSession:
     def status(self) -> dict[str, Any]:
         """`recording` (off, on, or why it stopped) and the bag's figures, for /diagnostics."""
         state = self.error or ('on' if self.recording else 'off')
-        return {'recording': state, **(self.bag.stats() if self.bag is not None else {})}
+        if self.bag is None:
+            return {'recording': state}
+        return {'recording': state, **self.bag.stats(),
+                'bag_deleted_splits': self._deleted_reported}
 
     def close(self) -> None:
         """Finish the bag and the .rrd (idempotent); a failed bag is reported, not raised."""
@@ -293,6 +299,7 @@ class RecordingSession:
             self._warn(f'bag: {notice}')
             if notice['type'] == 'recording_stopped':
                 self.error = f'stopped: {notice["reason"]}'
+            self._deleted_reported += notice['type'] == 'bag_split_deleted'
             self.event(notice)
 
 
