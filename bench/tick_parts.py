@@ -8,7 +8,9 @@ it, and `--division K` fixes the pacer's step division so that runs compare equa
 `--subscriber` starts a process subscribing to the cloud and the markers (publishing to a
 subscriber costs the publisher a copy). Times are wall time inside the tick (ms per tick,
 averaged over all ticks, so a 10 Hz part counts a third; `session.frame` includes the cloud's
-bytes, its publishing and recording); on a shared machine report the load.
+bytes, its publishing and recording), but for the engine's advance, which the node runs between
+ticks on its engine thread (`ros.pacing`; the tick waits for it only when it is late); on a
+shared machine report the load.
 
     .venv/bin/python bench/tick_parts.py [--n 20000] [--ticks 150] [--run] [--division K]
         [--subscriber] [--json]

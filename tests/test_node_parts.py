@@ -185,7 +185,8 @@ def test_pacer_halves_a_slow_advance_and_reports_the_achieved_factor(monkeypatch
         sim.t += 0.3 / 30 / 2 ** pacer.division
         pacer.advance()
         pacer.end(float(wall))
-    # 20 ms of a 33 ms period is over ENGINE_BUDGET, but no particle took a step: no division
+    # 20 ms of a 33 ms period is over the engine's budget (0.85 of it less the tick's own 20
+    # ms), but no particle took a step: no division
     assert pacer.division == 0
     assert pacer.achieved_rtf(paused=False) == pytest.approx(0.01)
     assert pacer.achieved_rtf(paused=True) == 0.0
@@ -196,10 +197,12 @@ def test_pacer_halves_a_slow_advance_and_reports_the_achieved_factor(monkeypatch
 class CostlyEngine:
     """A stand-in engine on a fake clock: each of its `live` particles takes dt / `natural_step`
     steps an advance of dt (the tracer runs past the advance's end rather than cutting a step
-    there), and the advance takes `cost(steps)` s of wall time."""
+    there), and the advance takes `cost(steps)` s of wall time; the rest of each tick takes
+    `rest` s."""
 
-    def __init__(self, monkeypatch, live: int, natural_step: float, cost) -> None:
-        self.now = 0.0
+    def __init__(self, monkeypatch, live: int, natural_step: float, cost,
+                 rest: float = 1e-3) -> None:
+        self.now, self.rest = 0.0, rest
         monkeypatch.setattr('particle_sim.ros.pacing.time.perf_counter', lambda: self.now)
         self.sim = Simulation(scenario({'real_time_factor': 0.01, 'publish_rate': 30.0}))
         self.sim.particles.n = live
@@ -215,13 +218,16 @@ class CostlyEngine:
         return EventBatch.empty(0.1, 0.5)
 
     def ticks(self, k: int) -> list[int]:
-        """The division after each of k ticks."""
+        """The division after each of k ticks, each tick's advance begun at its end and run on
+        the engine thread, as the node does (collected here rather than in the next tick, so
+        that the fake clock is read by one thread at a time)."""
         seen = []
         for _ in range(k):
             self.pacer.start()
-            self.pacer.advance()
-            self.now += 1e-3
+            self.now += self.rest
             self.pacer.end(self.now)
+            self.pacer.begin()
+            self.pacer.collect()
             seen.append(self.pacer.division)
         return seen
 
@@ -235,12 +241,46 @@ def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits
                           lambda steps: cost['step'] * steps + cost['advance'])
     seen = engine.ticks(60)  # 42.3 ms an advance at the nominal step: 4 steps a particle
     assert seen[:4] == [0, 0, 0, 0] and seen[4] == 1  # judged on five advances, not one
-    assert seen[-20:] == [2] * 20  # settled, not flapping: 24.3 ms at 1/2, 15.3 ms at 1/4
+    # settled, not flapping: the budget is 0.85 of the period less the tick's own 1 ms, 27.3
+    # ms; 24.3 ms at 1/2 fits, and twice the step is predicted at 44.6 ms
+    assert seen[-20:] == [1] * 20
     figures = engine.pacer.figures()
-    assert figures['step_division'] == 2
+    assert figures['step_division'] == 1
+    assert figures['engine_budget_ms'] == pytest.approx(1e3 / 30 * 0.85 - 1.0)
     assert figures['engine_ms_p99'] == pytest.approx(42.3)  # the advances before dividing
     cost.update(step=0.3e-6, advance=2.5e-3)  # the machine got faster: 14.5 ms fits again
     assert engine.ticks(20)[-1] == 0
+
+
+def test_pacer_gives_the_engine_what_the_rest_of_the_tick_leaves(monkeypatch) -> None:
+    nominal = 0.01 / 30
+    costs = []
+    for rest in (1e-3, 10e-3):  # the tick's own work (requests, publishing, recording), s
+        engine = CostlyEngine(monkeypatch, 10_000, nominal / 4,
+                              lambda steps: 0.9e-6 * steps + 6.3e-3, rest=rest)
+        costs.append(engine.ticks(40)[-1])
+    # 24.3 ms at 1/2 fits in 27.3 ms (the budget less 1 ms) but not in 18.3 ms (less 10 ms),
+    # where 15.3 ms at 1/4 does (a fixed half-period budget, 16.7 ms, gave 1/4 for both)
+    assert costs == [1, 2]
+
+
+def test_pacer_runs_the_advance_on_its_thread_and_raises_its_error_in_collect() -> None:
+    sim = Simulation(scenario({'real_time_factor': 0.01, 'publish_rate': 30.0}))
+    sim.add_particles(np.array([[0.05, 0.0, 0.2]]), None, 25e-6, 300.0)
+    pacer = TickPacer(sim)
+    assert pacer.collect() is None  # nothing in flight
+    pacer.begin()
+    with pytest.raises(AssertionError, match='already in flight'):
+        pacer.begin()
+    batch = pacer.collect()
+    assert isinstance(batch, EventBatch) and sim.t == pytest.approx(0.01 / 30)
+    assert pacer.collect() is None
+    sim.advance = lambda dt: 1 / 0
+    pacer.begin()
+    with pytest.raises(ZeroDivisionError):
+        pacer.collect()
+    assert pacer.collect() is None  # the failed advance is not in flight any more
+    pacer.close()
 
 
 def test_pacer_ignores_a_single_slow_tick(monkeypatch) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -23,6 +24,10 @@ from .request import InjectionRequest, RequestDefaults
 FLOW_KINDS = {'bv': stepper.KIND_BV, 'srm': stepper.KIND_SRM}
 BOUNCE_SLOTS = 4  # rebounds a particle records per kernel pass before it pauses for the next
 BOUNCE_FIELDS = 13  # a rebound's record (stepper._record_bounce)
+# numba's workqueue layer runs one parallel kernel at a time per process (a second launch from
+# another thread aborts it), and the advance kernel releases the GIL (the node advances on its
+# engine thread, `ros.pacing`): every launch of a stepper kernel holds this lock.
+KERNEL_LOCK = threading.Lock()
 
 
 def make_flow(sc: Scenario) -> AxisymmetricFlow:
@@ -156,7 +161,8 @@ class Simulation:
         """Gas velocity (k,3) m/s at points (k,3) m."""
         pts = np.ascontiguousarray(np.atleast_2d(points).T, dtype=float)
         out = np.empty_like(pts)
-        stepper.gas_velocity_kernel(self._kind, self._prm, self._tab, self._g, pts, out)
+        with KERNEL_LOCK:
+            stepper.gas_velocity_kernel(self._kind, self._prm, self._tab, self._g, pts, out)
         return out.T
 
     def gas_sample(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -172,10 +178,11 @@ class Simulation:
                                                 np.atleast_2d(velocities)]).T, dtype=float)
         k = state.shape[1]
         out = np.empty((3, k))
-        stepper.acceleration_kernel(self._kind, self._prm, self._tab, self._g, self._c, state,
-                                    np.broadcast_to(np.asarray(diameters, float), (k,)).copy(),
-                                    np.broadcast_to(np.asarray(densities, float), (k,)).copy(),
-                                    out)
+        with KERNEL_LOCK:
+            stepper.acceleration_kernel(
+                self._kind, self._prm, self._tab, self._g, self._c, state,
+                np.broadcast_to(np.asarray(diameters, float), (k,)).copy(),
+                np.broadcast_to(np.asarray(densities, float), (k,)).copy(), out)
         return out.T
 
     def advance(self, dt: float) -> EventBatch:
@@ -194,11 +201,13 @@ class Simulation:
             bounce_count, bounce_t, bounce_data = (w['bounce_count'], w['bounce_t'],
                                                    w['bounce_data'])
             while True:  # a particle whose rebound record filled up goes on in another pass
-                stepper.advance_kernel(
-                    self._kind, self._prm, self._tab, self._g, self._c, self._walls, ps.state,
-                    ps.memo, ps.lead, ps.diameter, ps.density, ps.step, ps.error, ps.steps,
-                    ps.rejected, ps.rebounds, n, float(dt), t_start, status, event_t,
-                    event_state, outcome, guard, t_reached, bounce_count, bounce_t, bounce_data)
+                with KERNEL_LOCK:
+                    stepper.advance_kernel(
+                        self._kind, self._prm, self._tab, self._g, self._c, self._walls,
+                        ps.state, ps.memo, ps.lead, ps.diameter, ps.density, ps.step, ps.error,
+                        ps.steps, ps.rejected, ps.rebounds, n, float(dt), t_start, status,
+                        event_t, event_state, outcome, guard, t_reached, bounce_count, bounce_t,
+                        bounce_data)
                 recorded = (np.arange(BOUNCE_SLOTS) < bounce_count[:, None]) & \
                     (t_start < dt)[:, None]  # (n, slots): this pass's rebounds
                 if recorded.any():

@@ -41,7 +41,8 @@ controller per particle (h_new = h 0.9 err^-0.175 err_prev^0.1, bounded to [0.2,
 with err > 1 is rejected and retried shorter. Each particle keeps its step across calls and
 counts its accepted and rejected steps. `max_step` caps the step; `step_fraction` > 0 adds the
 bound step_fraction / |grad u| (off by default). Particles are independent (one-way coupling),
-so the loop runs in parallel and the result does not depend on the thread count.
+so the loop runs in parallel and the result does not depend on the thread count; the advance
+kernel releases the GIL while it runs (`simulation.KERNEL_LOCK` keeps launches one at a time).
 
 Boundary crossings (wall r = r_wall = wall_radius_ratio a, less D/2 for surface contact;
 headwall z = 0, or D/2 for surface contact; exit z = L) are located inside the step where they
@@ -801,7 +802,7 @@ def _finish(i, which, t, e, status, event_t, event_state):
         event_state[k, i] = e[k]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def advance_kernel(kind, prm, tab, g, c, walls, state, memo, lead, diameter, density, step,
                    error, steps, rejected, rebounds, n, dt, t_start, status, event_t,
                    event_state, outcome, guard, t_reached, bounce_count, bounce_t, bounce_data):

@@ -7,10 +7,14 @@ the parameters (the seed among them), the requests, the simulation times they we
 and the sequence of ``advance(dt)`` calls, so re-running it reproduces the recorded clouds
 exactly, i.e. bit for bit after casting the engine's float64 to the cloud's float32.
 
-Replaying in file order is what recovers the times: a writer queues messages in the order it
-makes them, and the node and ``particle-sim run`` both publish a request's ``injected`` event
-when it is applied, before the tick's advance; the raw ``~/inject`` messages are the inputs as
-received (the node may apply them ticks later, when a tick's request budget is spent).
+Replaying in file order, each applied event at its recorded time, is what recovers the
+sequence: a writer queues messages in the order it makes them, and the node and ``particle-sim
+run`` both publish a request's ``injected`` event when it is applied, before the advance that
+follows it. ``particle-sim run`` applies it at the time of the last stamp; the node applies it
+at the start of a tick, after the advance that ran between ticks (``ros.pacing``) and before
+that tick's stamps, so the re-run first advances to the event's time ``t``, as it does for the
+control events below. The raw ``~/inject`` messages are the inputs as received (the node may
+apply them ticks later, when a tick's request budget is spent).
 
 The engine's result depends on ``dt`` itself, not only on the time reached, so the re-run
 advances in the recorder's increments: the output interval, taken as ``real_time_factor /
@@ -60,6 +64,8 @@ INJECT_TOPIC = "/particle_sim/inject"
 CLOCK_TOPIC = "/clock"
 EVENTS_TOPIC = "/particle_sim/events"
 UNSUPPORTED_INPUTS = ("/particle_sim/inject_cloud", "/clicked_point")
+# Events that change the run, applied at their recorded time `t` (s).
+APPLIED_EVENTS = ("injected", "parameters", "reset", "clear")
 
 
 class ResimulationError(ValueError):
@@ -250,6 +256,8 @@ def resimulate(path: str | os.PathLike[str], tolerance: float = 0.0) -> Resimula
         msg = decode(type_name, data)
         if topic == EVENTS_TOPIC:
             event = json.loads(msg.data)
+            if event.get("type") in APPLIED_EVENTS:
+                clock.advance_to(_ns(event["t"]))
             if event.get("type") == "injected":
                 _inject(sim, report, event)
             elif event.get("type") == "rejected":

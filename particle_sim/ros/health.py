@@ -3,11 +3,12 @@
 WARN with a message when the node falls behind real time (tick time over the period, or the
 achieved real-time factor under 0.9 of the requested one), sheds requests, or its recording
 failed or stopped; OK otherwise. The figures: live count and simulated time, tick times, the
-engine's share of them (`engine_ms_p50`, `engine_ms_p99`: wall ms of an advance) and the
-pacer's `step_division` k (a tick advances the nominal step over 2^k, `pacing`), the real-time
-factor requested and achieved, tracer steps, the request counts of the intake
-(received = injected + rejected + dropped once the queue is empty), the fates, the confinement
-fraction (`engine.confinement`), the recording state, and the rejections per source and field.
+engine's (`engine_ms_p50`, `engine_ms_p99`: wall ms of an advance, which runs between ticks;
+`engine_budget_ms`: what the pacer lets it take) and the pacer's `step_division` k (a tick
+advances the nominal step over 2^k, `pacing`), the real-time factor requested and achieved,
+tracer steps, the request counts of the intake (received = injected + rejected + dropped once
+the queue is empty), the fates, the confinement fraction (`engine.confinement`), the recording
+state, and the rejections per source and field.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def health(pacer: TickPacer, intake: RequestIntake, recording: dict[str, Any],
         'live_particles': sim.particles.n, 'sim_time_s': f'{sim.t:.6f}',
         **{k: f'{f[k]:.3f}' for k in ('tick_ms_p50', 'tick_ms_p99', 'tick_interval_ms_p99',
                                       'tick_interval_ms_max', 'tick_period_ms',
-                                      'engine_ms_p50', 'engine_ms_p99')},
+                                      'engine_ms_p50', 'engine_ms_p99', 'engine_budget_ms')},
         'step_division': f['step_division'],
         'real_time_factor': requested, 'real_time_factor_achieved': f'{achieved:.4g}',
         'paused': paused, 'steps_per_tick': f'{f["steps_per_tick"]:.1f}',

@@ -168,7 +168,10 @@ class ParticleSimNode(Node):
         self._pubs[key].publish(data)
 
     def close_recorders(self) -> None:
-        """Finish the recordings (idempotent); a failed one is reported, not raised."""
+        """Finish the recordings (idempotent); a failed one is reported, not raised. An
+        advance still in flight is waited for and left out (its events would come with the
+        next tick's frame, which there is not)."""
+        self.pacer.close()
         self.session.close()
 
     # -- output ---------------------------------------------------------------------------------
@@ -190,17 +193,25 @@ class ParticleSimNode(Node):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         self.session.send('diagnostics', serialize_message(msg))
 
+    def _settle(self) -> None:
+        """Wait for the advance in flight (`pacing`: the engine advances between ticks) and
+        record its events; the simulation is then the node's to change."""
+        batch = self.pacer.collect()
+        if batch is None:
+            return
+        sim = self.sim
+        if batch.count(INVALID):
+            self.get_logger().warning(f'{batch.count(INVALID)} particle(s) removed: '
+                                      'non-finite state (invalid event)',
+                                      throttle_duration_sec=1.0)
+        self.board.events(batch, max(sim.scenario['markers.max_particles'], 1))
+        self.session.particle_events(sim.t, batch.to_dicts())
+
     def _on_tick(self) -> None:
-        self.intake.apply(self.pacer.start())
+        deadline = self.pacer.start()
+        self._settle()
+        self.intake.apply(deadline)
         sim, ps, sc = self.sim, self.sim.particles, self.sim.scenario
-        if not self.paused:
-            batch = self.pacer.advance()
-            if batch.count(INVALID):
-                self.get_logger().warning(f'{batch.count(INVALID)} particle(s) removed: '
-                                          'non-finite state (invalid event)',
-                                          throttle_duration_sec=1.0)
-            self.board.events(batch, max(sc['markers.max_particles'], 1))
-            self.session.particle_events(sim.t, batch.to_dicts())
         stamp = _ns(sim.t)
         self.session.frame(sim.t, ps.state[:, :ps.n], ps.diameter[:ps.n], ps.ids[:ps.n])
         self.board.frame(ps)
@@ -213,6 +224,8 @@ class ParticleSimNode(Node):
         if self._diagnostics_due.keep(wall, 1.0 / DIAGNOSTICS_PERIOD):
             self._publish_diagnostics(stamp)
         self.pacer.end(wall)
+        if not self.paused:
+            self.pacer.begin()
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -237,6 +250,7 @@ class ParticleSimNode(Node):
         self._publish_chamber()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        self._settle()
         self.session.event({'type': 'reset', 't': self.sim.t})
         self.sim.reset()
         self.intake.reset()
@@ -246,6 +260,7 @@ class ParticleSimNode(Node):
         return response
 
     def _on_clear(self, request: Trigger.Request, response: Trigger.Response):
+        self._settle()
         self.session.event({'type': 'clear', 't': self.sim.t})
         self.sim.clear()
         self._forget_particles()
@@ -254,6 +269,7 @@ class ParticleSimNode(Node):
         return response
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
+        self._settle()
         self.paused = bool(request.data)
         self.session.event({'type': 'pause', 't': self.sim.t, 'paused': self.paused})
         self.pacer.forget_progress()
@@ -275,6 +291,7 @@ class ParticleSimNode(Node):
         changes, self._pending = self._pending, {}
         if not changes:
             return
+        self._settle()
         self.sim.update(changes)
         self.session.update(changes)
         self.session.event({'type': 'parameters', 't': self.sim.t, 'changes': changes})

@@ -1,20 +1,28 @@
-"""Tick pacing of the node (no ROS): how far the engine advances per tick, and what the ticks
-achieved (tick times, intervals, steps, the real-time factor over the last RTF_WINDOW s).
+"""Tick pacing of the node (no ROS): how far the engine advances per tick, on which thread, and
+what the ticks achieved (tick times, intervals, steps, the real-time factor over the last
+RTF_WINDOW s).
+
+The engine advances on its own thread, between ticks: a tick collects the advance the last one
+began (`collect`), applies requests and publishes the state, and then begins the next advance
+(`begin`), which runs while the node waits for its next period (the tracer's kernel releases the
+GIL, so the node's callbacks and the recording's writer thread run beside it). The engine's
+budget is what the rest of the tick leaves of TICK_BUDGET of the period: TICK_BUDGET less the
+median of the last PACING_WINDOW ticks' own work (tick time less the wait for the engine), at
+least MIN_ENGINE_BUDGET.
 
 A tick advances the engine by real_time_factor / publish_rate over 2^k simulated seconds. The
 pacer judges the engine by the median of its last PACING_WINDOW advances at the current k (one
 slow tick, a neighbour's doing on a shared machine, moves nothing): k grows by one when that
-median is over ENGINE_BUDGET of the tick period (unless its particles took fewer than
-MIN_STEPS_TO_DIVIDE steps each: then the tick overruns and rcl skips periods), and shrinks by one
-when the advance at twice the step is predicted to fit in the budget. The tracer keeps each
-particle's own steps whatever the ticks (it runs past a tick's end and publishes its dense output,
-`engine.stepper`), so twice the step takes twice the steps, and an advance costs each particle
-about OUTPUT_STEPS steps' worth whatever its steps (that output): a particle taking s steps a
-tick costs s + q now and 2 s + q at twice the step, and the prediction is the median times
-(2 s + q) / (s + q). q is set below the measured cost, so the prediction errs high and the step
-does not flap. The tick stays bounded and the achieved real-time factor in /diagnostics falls
-instead, and rises again as soon as the work allows. (Powers of two, so a re-simulation recovers
-the exact step from the recorded stamps.)
+median is over the budget (unless its particles took fewer than MIN_STEPS_TO_DIVIDE steps each:
+then the tick waits and rcl skips periods), and shrinks by one when the advance at twice the step
+is predicted to fit in the budget. The tracer keeps each particle's own steps whatever the ticks
+(it runs past a tick's end and publishes its dense output, `engine.stepper`), so twice the step
+takes twice the steps, and an advance costs each particle about OUTPUT_STEPS steps' worth
+whatever its steps (that output): a particle taking s steps a tick costs s + q now and 2 s + q at
+twice the step, and the prediction is the median times (2 s + q) / (s + q). q is set below the
+measured cost, so the prediction errs high and the step does not flap. The tick stays bounded and
+the achieved real-time factor in /diagnostics falls instead, and rises again as soon as the work
+allows. (Powers of two, so a re-simulation recovers the exact step from the recorded stamps.)
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -29,7 +38,9 @@ from ..engine.events import EventBatch
 from ..engine.simulation import Simulation
 
 REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued requests
-ENGINE_BUDGET = 0.5  # fraction of the tick period the engine may take to advance
+# Fractions of the tick period: what a tick's own work and the engine's advance may fill
+# together (the rest is the timer's jitter), and the least the engine may take.
+TICK_BUDGET, MIN_ENGINE_BUDGET = 0.85, 0.25
 MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 2^this
 # Tracer steps per particle in an advance below which a shorter advance saves little: what is
 # left is the cost of each particle's state at the tick's time, whatever its steps (bench/soak.py,
@@ -59,6 +70,10 @@ class TickPacer:
         self._progress: deque[tuple[float, float]] = deque()  # (wall s, simulation s)
         self._last_start = 0.0
         self._used: deque[float] = deque(maxlen=PACING_WINDOW)  # fractions of the period
+        self._rest: deque[float] = deque(maxlen=PACING_WINDOW)  # the ticks' own, the same
+        self._waited = 0.0  # s this tick waited for the engine
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='particle_sim-engine')
+        self._in_flight: Future[EventBatch] | None = None
 
     @property
     def rate(self) -> float:
@@ -70,7 +85,35 @@ class TickPacer:
         if self._last_start:
             self.interval_ms.append(1e3 * (now - self._last_start))
         self._last_start = now
+        self._waited = 0.0
         return now + REQUEST_BUDGET / self.rate
+
+    def begin(self) -> None:
+        """Begin the next advance on the engine thread (`advance`); `collect` takes its events.
+        Nothing may touch the simulation until then."""
+        assert self._in_flight is None, 'an advance is already in flight'
+        self._in_flight = self._thread.submit(self.advance)
+
+    def collect(self) -> EventBatch | None:
+        """Wait for the advance in flight, if any: its events (None when there was none). An
+        exception raised in the advance is raised here."""
+        if self._in_flight is None:
+            return None
+        start = time.perf_counter()
+        try:
+            return self._in_flight.result()
+        finally:
+            self._in_flight = None
+            self._waited += time.perf_counter() - start
+
+    def close(self) -> None:
+        """Wait for the advance in flight and stop the engine thread."""
+        self._thread.shutdown(wait=True)
+
+    def engine_budget(self) -> float:
+        """The fraction of the period the engine may take (module docstring)."""
+        rest = statistics.median(self._rest) if self._rest else 0.0
+        return min(TICK_BUDGET, max(MIN_ENGINE_BUDGET, TICK_BUDGET - rest))
 
     def advance(self) -> EventBatch:
         """Advance the engine by this tick's step (module docstring); its events."""
@@ -93,13 +136,13 @@ class TickPacer:
         self._used.append(used)
         if len(self._used) < PACING_WINDOW:
             return
-        typical = statistics.median(self._used)
-        if (typical > ENGINE_BUDGET and self.division < MAX_TICK_DIVISION
+        typical, budget = statistics.median(self._used), self.engine_budget()
+        if (typical > budget and self.division < MAX_TICK_DIVISION
                 and per_particle > MIN_STEPS_TO_DIVIDE):
             self.division += 1
             self._used.clear()
         elif (self.division > 0 and typical * (2.0 * per_particle + OUTPUT_STEPS)
-              <= ENGINE_BUDGET * (per_particle + OUTPUT_STEPS)):
+              <= budget * (per_particle + OUTPUT_STEPS)):
             self.division -= 1
             self._used.clear()
 
@@ -108,7 +151,9 @@ class TickPacer:
         self._progress.append((wall, self.sim.t))
         while wall - self._progress[0][0] > RTF_WINDOW:
             self._progress.popleft()
-        self.tick_ms.append(1e3 * (time.perf_counter() - self._last_start))
+        tick = time.perf_counter() - self._last_start
+        self.tick_ms.append(1e3 * tick)
+        self._rest.append((tick - self._waited) * self.rate)
 
     def forget_progress(self) -> None:
         """After a pause, a reset or a change of rate: the achieved factor starts again."""
@@ -132,6 +177,7 @@ class TickPacer:
         intervals = np.array(self.interval_ms) if self.interval_ms else np.zeros(1)
         return {'tick_ms_p50': p50, 'tick_ms_p99': p99, 'engine_ms_p50': engine[0],
                 'engine_ms_p99': engine[1], 'step_division': self.division,
+                'engine_budget_ms': 1e3 * self.engine_budget() / self.rate,
                 'tick_interval_ms_p99': np.percentile(intervals, 99),
                 'tick_interval_ms_max': intervals.max(), 'tick_period_ms': 1e3 / self.rate,
                 'steps_per_tick': steps[:, 0].mean(),
