@@ -270,7 +270,7 @@ def test_pacer_runs_the_advance_on_its_thread_and_raises_its_error_in_collect() 
     pacer = TickPacer(sim)
     assert pacer.collect() is None  # nothing in flight
     pacer.begin()
-    with pytest.raises(AssertionError, match='already in flight'):
+    with pytest.raises(RuntimeError, match='already in flight'):
         pacer.begin()
     batch = pacer.collect()
     assert isinstance(batch, EventBatch) and sim.t == pytest.approx(0.01 / 30)

@@ -208,9 +208,9 @@ class ParticleSimNode(Node):
         self.session.particle_events(sim.t, batch.to_dicts())
 
     def _on_tick(self) -> None:
-        deadline = self.pacer.start()
+        self.pacer.start()
         self._settle()
-        self.intake.apply(deadline)
+        self.intake.apply(self.pacer.request_deadline())
         sim, ps, sc = self.sim, self.sim.particles, self.sim.scenario
         stamp = _ns(sim.t)
         self.session.frame(sim.t, ps.state[:, :ps.n], ps.diameter[:ps.n], ps.ids[:ps.n])

@@ -79,19 +79,24 @@ class TickPacer:
     def rate(self) -> float:
         return self.sim.scenario['publish_rate']
 
-    def start(self) -> float:
-        """A tick begins: returns the perf_counter deadline for applying requests."""
+    def start(self) -> None:
+        """A tick begins."""
         now = time.perf_counter()
         if self._last_start:
             self.interval_ms.append(1e3 * (now - self._last_start))
         self._last_start = now
         self._waited = 0.0
-        return now + REQUEST_BUDGET / self.rate
+
+    def request_deadline(self) -> float:
+        """The perf_counter deadline for applying requests, from now (after the wait for the
+        engine, so that a late advance does not eat the requests' share)."""
+        return time.perf_counter() + REQUEST_BUDGET / self.rate
 
     def begin(self) -> None:
         """Begin the next advance on the engine thread (`advance`); `collect` takes its events.
         Nothing may touch the simulation until then."""
-        assert self._in_flight is None, 'an advance is already in flight'
+        if self._in_flight is not None:
+            raise RuntimeError('an advance is already in flight')
         self._in_flight = self._thread.submit(self.advance)
 
     def collect(self) -> EventBatch | None:
