@@ -174,3 +174,33 @@ def test_labels_of_particles_gone_are_forgotten():
     with pytest.raises(CapacityError) as err:
         ps.add(one, one, np.array([1e-6]), np.array([1.0]), 'one too many', 0.0)
     assert err.value.field == 'label'
+
+
+def test_removal_keeps_the_others_whole_and_in_order():
+    """`ParticleSet.remove` compacts in place: every array of the particles that stay, the
+    tracer's memory among them, is what it was, in the same order."""
+    from particle_sim.engine.particles import ParticleSet
+
+    rng = np.random.default_rng(3)
+    ps = ParticleSet(max_particles=1000)
+    n = 300
+    ps.add(rng.random((n, 3)), rng.random((n, 3)), rng.random(n), rng.random(n), 'a', 0.0)
+    ps.add(rng.random((5, 3)), rng.random((5, 3)), rng.random(5), rng.random(5), 'b', 1.0)
+    n = ps.n
+    fields = [name for name in ps._PER_PARTICLE if name not in ('diameter', 'density')]
+    for name in fields:  # give every per-particle array distinct values
+        arr = getattr(ps, name)
+        arr[:n] = (rng.random(arr[:n].shape) * 1000).astype(arr.dtype)
+    before = {name: getattr(ps, name)[:n].copy() for name in ps._PER_PARTICLE}
+    state = ps.state[:, :n].copy()
+    gone = rng.random(n) < 0.3
+    gone[0] = gone[-1] = True
+    ps.remove(gone)
+    assert ps.n == n - gone.sum()
+    np.testing.assert_array_equal(ps.state[:, :ps.n], state[:, ~gone])
+    for name, arr in before.items():
+        np.testing.assert_array_equal(getattr(ps, name)[:ps.n], arr[~gone], err_msg=name)
+    ps.remove(np.zeros(ps.n, bool))  # nothing gone: nothing moves
+    np.testing.assert_array_equal(ps.state[:, :ps.n], state[:, ~gone])
+    ps.remove(np.ones(ps.n, bool))
+    assert ps.n == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .stepper import MEMO_SIZE
 
@@ -102,13 +103,14 @@ class ParticleSet:
         return ids
 
     def remove(self, gone: np.ndarray) -> None:
-        """Drop the live particles where the boolean mask `gone` (length n) is true."""
-        keep = np.flatnonzero(~gone)
-        m = len(keep)
-        self.state[:, :m] = self.state[:, keep]
+        """Drop the live particles where the boolean mask `gone` (length n) is true; the rest
+        keep their order. In place: a node removes a few of its particles most ticks, and a
+        copy of every array (472 bytes a particle of them the tracer's memory) cost ~3 ms a tick
+        at 20 000."""
+        n = self.n
+        m = _compact(self.state.T, gone, n)
         for name in self._PER_PARTICLE:
-            arr = getattr(self, name)
-            arr[:m] = arr[keep]
+            _compact(getattr(self, name), gone, n)
         self.n = m
 
     def forget_steps(self) -> None:
@@ -128,3 +130,16 @@ class ParticleSet:
     @property
     def velocities(self) -> np.ndarray:
         return self.state[3:, :self.n].T.copy()
+
+
+@njit(cache=True)
+def _compact(arr, gone, n):
+    """Move the rows of arr[:n] where `gone` is false to the front, in order, in place; their
+    count."""
+    m = 0
+    for j in range(n):
+        if not gone[j]:
+            if m != j:
+                arr[m] = arr[j]
+            m += 1
+    return m

@@ -277,6 +277,7 @@ class Simulation:
         copy.add_particles(np.array([[0.0, 0.0, 0.5 * self.scenario.length]]), None,
                            self.scenario['particle.diameter'], 1000.0)
         copy.advance(1e-6)
+        copy.particles.remove(np.ones(1, bool))  # its compaction, for every array's type
 
     def clear(self) -> None:
         """Remove every particle; time goes on, and so do the hot-spot maps (what landed on

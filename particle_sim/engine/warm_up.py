@@ -1,7 +1,8 @@
 """Compile (or load from numba's cache) the kernels the node and `particle-sim run` use.
 
 The engine is driven through its public API, briefly, in both chambers: a request with the
-1-50 um mix, direct additions, a short `run`, the gas velocity and the particle acceleration.
+1-50 um mix, direct additions, a short `run`, the gas velocity, the particle acceleration and
+`Simulation.warm_up` (whose particle is removed).
 Whatever kernels the stepper has are thus compiled with the signatures its callers give them
 (`make setup` runs this through `particle-sim warm-up`; kernel_cache shares the result with
 every copy of the package, a colcon install's too).
@@ -34,3 +35,4 @@ def warm_up(chambers: tuple[str, ...] = CHAMBERS) -> None:
         for _ in sim.run(DURATION, INTERVAL):
             pass
         sim.acceleration(points, sim.gas_velocity(points), diameter, density)
+        sim.warm_up()  # what a run compiles only when a particle leaves
