@@ -70,7 +70,7 @@ class TickPacer:
         self._progress: deque[tuple[float, float]] = deque()  # (wall s, simulation s)
         self._last_start = 0.0
         self._used: deque[float] = deque(maxlen=PACING_WINDOW)  # fractions of the period
-        self._rest: deque[float] = deque(maxlen=PACING_WINDOW)  # the ticks' own, the same
+        self._rest: deque[float] = deque(maxlen=PACING_WINDOW)  # the ticks' own work, fractions too
         self._waited = 0.0  # s this tick waited for the engine
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='particle_sim-engine')
         self._in_flight: Future[EventBatch] | None = None
@@ -94,7 +94,7 @@ class TickPacer:
 
     def begin(self) -> None:
         """Begin the next advance on the engine thread (`advance`); `collect` takes its events.
-        Nothing may touch the simulation until then."""
+        Nothing may touch the simulation until `collect` has returned."""
         if self._in_flight is not None:
             raise RuntimeError('an advance is already in flight')
         self._in_flight = self._thread.submit(self.advance)
