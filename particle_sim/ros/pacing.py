@@ -70,7 +70,7 @@ class TickPacer:
         self._progress: deque[tuple[float, float]] = deque()  # (wall s, simulation s)
         self._last_start = 0.0
         self._used: deque[float] = deque(maxlen=PACING_WINDOW)  # fractions of the period
-        self._rest: deque[float] = deque(maxlen=PACING_WINDOW)  # the ticks' own work, fractions too
+        self._rest: deque[float] = deque(maxlen=PACING_WINDOW)  # the ticks' own work, as fractions
         self._waited = 0.0  # s this tick waited for the engine
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='particle_sim-engine')
         self._in_flight: Future[EventBatch] | None = None
