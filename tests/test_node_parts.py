@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from pathlib import Path
 
@@ -268,12 +269,20 @@ def test_pacer_runs_the_advance_on_its_thread_and_raises_its_error_in_collect() 
     sim = Simulation(scenario({'real_time_factor': 0.01, 'publish_rate': 30.0}))
     sim.add_particles(np.array([[0.05, 0.0, 0.2]]), None, 25e-6, 300.0)
     pacer = TickPacer(sim)
+    advance, threads = sim.advance, []
+
+    def on_which_thread(dt: float) -> EventBatch:
+        threads.append(threading.get_ident())
+        return advance(dt)
+
+    sim.advance = on_which_thread
     assert pacer.collect() is None  # nothing in flight
     pacer.begin()
     with pytest.raises(RuntimeError, match='already in flight'):
         pacer.begin()
     batch = pacer.collect()
     assert isinstance(batch, EventBatch) and sim.t == pytest.approx(0.01 / 30)
+    assert len(threads) == 1 and threads[0] != threading.get_ident()  # not the caller's
     assert pacer.collect() is None
     sim.advance = lambda dt: 1 / 0
     pacer.begin()

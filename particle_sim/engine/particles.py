@@ -105,7 +105,7 @@ class ParticleSet:
     def remove(self, gone: np.ndarray) -> None:
         """Drop the live particles where the boolean mask `gone` (length n) is true; the rest
         keep their order. In place: a node removes a few of its particles most ticks, and a
-        copy of every array (472 bytes a particle of them the tracer's memory) cost ~3 ms a tick
+        copy of every array (472 bytes a particle of them the tracer's memory) cost ~2 ms a tick
         at 20 000."""
         n = self.n
         m = _compact(self.state.T, gone, n)
