@@ -163,6 +163,13 @@ class Client:
     def sim_time(self) -> float:
         return self.clock[-1][1] if self.clock else -1.0
 
+    def cloud_time(self) -> float:
+        """The newest cloud's stamp (s), -1 without one. Its own time, not /clock's: the two
+        subscriptions are taken in turn, so either may lag the other by a few ticks."""
+        if self.cloud is None:
+            return -1.0
+        return self.cloud.header.stamp.sec + 1e-9 * self.cloud.header.stamp.nanosec
+
     def set_param(self, name: str, value):
         msg = Parameter(name, value=value).to_parameter_msg()
         req = SetParameters.Request(parameters=[ParameterMsg(name=msg.name, value=msg.value)])

@@ -92,10 +92,9 @@ def test_particles_move_as_the_flow_says(fresh):
     fresh.send('{count: 20, position: {r: 0.3, z: 0.5}, spread: {theta: 6.283}, '
                'diameter: 1.0e-6, label: flow}')
     assert fresh.spin_until(lambda: fresh.cloud is not None and fresh.cloud.width == 20)
-    first = _live(fresh)
-    t0 = fresh.sim_time()
+    first, t0 = _live(fresh), fresh.cloud_time()
     fresh.set_paused(False)
-    assert fresh.spin_until(lambda: fresh.sim_time() > t0 + 0.002)
+    assert fresh.spin_until(lambda: fresh.cloud_time() > t0 + 0.002)
     later = _live(fresh)
     common, i0, i1 = np.intersect1d(first['id'], later['id'], return_indices=True)
     assert len(common) >= 10
@@ -196,7 +195,7 @@ def test_pause_clear_and_reset(fresh):
     frozen = _live(fresh)
     assert fresh.cloud.width == 5
     assert fresh.call(fresh.pause, SetBool.Request(data=False)).success
-    assert fresh.spin_until(lambda: fresh.sim_time() > t_paused + 0.005)
+    assert fresh.spin_until(lambda: fresh.cloud_time() > t_paused + 0.005)
     assert not np.array_equal(_live(fresh)['z'], frozen['z'])
     assert fresh.call(fresh.clear, Trigger.Request()).success
     assert fresh.spin_until(lambda: fresh.cloud.width == 0)
