@@ -1,9 +1,11 @@
 """Convergence of the exponential RK stepper: fourth order at fixed steps, stiff stability,
 located events, determinism. (Convergence with the tolerance: test_tracer_tolerance.py.)"""
 
+import numba
 import numpy as np
 import pytest
 
+from particle_sim.engine import simulation
 from particle_sim.engine.request import parse_request
 from particle_sim.engine.simulation import Simulation
 from particle_sim.physics.parameters import scenario
@@ -144,6 +146,35 @@ def test_deterministic_for_a_seed():
     (s1, t1), (s2, t2) = run(), run()
     assert np.array_equal(s1, s2) and np.array_equal(t1, t2)
     assert len(s1[0]) > 0
+
+
+def test_the_result_does_not_depend_on_the_threads_or_their_tasks(monkeypatch):
+    """The advance kernel's particles are independent: one thread, two with a fixed share each
+    (chunk size 0) and two taking ADVANCE_CHUNK-particle tasks give the same states, events and
+    steps, bit for bit."""
+    def run(threads, chunk):
+        monkeypatch.setattr(simulation, 'ADVANCE_CHUNK', chunk)
+        sim = Simulation(scenario({'chamber': 'bv', 'seed': 7}))
+        sim.inject(parse_request('{"count": 300, "position": {"r": 0.5, "z": 0.01}, '
+                                 '"spread": {"r": 0.8, "theta": 6.283, "z": 0.0}, '
+                                 '"diameter": {"min": 1e-6, "max": 5e-5}}',
+                                 sim.request_defaults()))
+        before = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            events = [sim.advance(0.01) for _ in range(5)]
+        finally:
+            numba.set_num_threads(before)
+        ps = sim.particles
+        return (ps.state[:, :ps.n].copy(), ps.steps[:ps.n].copy(),
+                np.concatenate([e.t for e in events]), np.concatenate([e.ids for e in events]))
+
+    reference = run(1, 0)
+    assert len(reference[2]) > 0 and reference[0].shape[1] > 0
+    threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    for chunk in (0, simulation.ADVANCE_CHUNK, 1):
+        for a, b in zip(reference, run(threads, chunk), strict=True):
+            assert np.array_equal(a, b)
 
 
 def test_wall_radius_ratio_sets_where_the_wall_is():

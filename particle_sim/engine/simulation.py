@@ -6,6 +6,7 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
+import numba
 import numpy as np
 
 from ..flows.axisymmetric import AxisymmetricFlow
@@ -28,6 +29,12 @@ BOUNCE_FIELDS = 13  # a rebound's record (stepper._record_bounce)
 # another thread aborts it), and the advance kernel releases the GIL (the node advances on its
 # engine thread, `ros.pacing`): every launch of a stepper kernel holds this lock.
 KERNEL_LOCK = threading.Lock()
+# Particles per task of the advance kernel's parallel loop: the threads take tasks as they free
+# up, instead of a fixed share each, so a thread slowed by the rest of the process (the node's
+# tick, the recording's writer) does not hold the advance back. In the node (10 000 of the mix,
+# bench/tick_parts.py --run --division 0): faster than fixed shares in 10 of 13 alternations,
+# by 6 % in the median ratio (BENCHMARKS.md).
+ADVANCE_CHUNK = 32
 
 
 def make_flow(sc: Scenario) -> AxisymmetricFlow:
@@ -201,7 +208,7 @@ class Simulation:
             bounce_count, bounce_t, bounce_data = (w['bounce_count'], w['bounce_t'],
                                                    w['bounce_data'])
             while True:  # a particle whose rebound record filled up goes on in another pass
-                with KERNEL_LOCK:
+                with KERNEL_LOCK, numba.parallel_chunksize(ADVANCE_CHUNK):
                     stepper.advance_kernel(
                         self._kind, self._prm, self._tab, self._g, self._c, self._walls,
                         ps.state, ps.memo, ps.lead, ps.diameter, ps.density, ps.step, ps.error,
