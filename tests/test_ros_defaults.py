@@ -62,7 +62,8 @@ def test_a_clicked_point_stays_on_screen_for_seconds(client):
 
 
 def test_a_particle_that_ends_in_its_first_tick_shows_in_the_markers(client):
-    """Injected a hair below the exit plane it exits before any cloud holds it; the `fates`
+    """Injected a hair below the exit plane it exits in its first advance (a single cloud holds
+    it, at its injection point: the engine advances after the tick publishes); the `fates`
     markers show where it went."""
     client.markers.clear()
     client.send('{count: 1, position: {r: 0.05, theta: 0.0, z: 4.99999}, label: instant}')
