@@ -118,7 +118,7 @@ class TickPacer:
     def engine_budget(self) -> float:
         """The fraction of the period the engine may take (module docstring)."""
         rest = statistics.median(self._rest) if self._rest else 0.0
-        return min(TICK_BUDGET, max(MIN_ENGINE_BUDGET, TICK_BUDGET - rest))
+        return max(MIN_ENGINE_BUDGET, TICK_BUDGET - rest)
 
     def advance(self) -> EventBatch:
         """Advance the engine by this tick's step (module docstring); its events."""
