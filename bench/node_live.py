@@ -45,7 +45,9 @@ def trial(b: Bench, clear, n: int, size: str, window: float) -> dict[str, float]
             'rtf_achieved': float(d['real_time_factor_achieved']),
             'tick_ms_p50': float(d['tick_ms_p50']), 'tick_ms_p99': float(d['tick_ms_p99']),
             'steps_per_tick': float(d['steps_per_tick']),
-            'engine_ms_p50': float(d['engine_ms_p50']), 'step_division': int(d['step_division'])}
+            'engine_ms_p50': float(d['engine_ms_p50']),
+            'engine_budget_ms': float(d['engine_budget_ms']),
+            'step_division': int(d['step_division'])}
 
 
 def keeps_up(r: dict[str, float]) -> bool:
@@ -97,8 +99,9 @@ def main() -> None:
     for r in trials:
         print(f"N {r['n']:6d}: achieved RTF {r['rtf_achieved']:.4f}, tick p50 "
               f"{r['tick_ms_p50']:.1f} ms, p99 {r['tick_ms_p99']:.1f} ms, "
-              f"{r['steps_per_tick']:.0f} steps/tick, engine p50 {r['engine_ms_p50']:.1f} ms, "
-              f"step / 2^{r['step_division']}, {r['live_at_end']} live at the end "
+              f"{r['steps_per_tick']:.0f} steps/tick, engine p50 {r['engine_ms_p50']:.1f} ms "
+              f"(budget {r['engine_budget_ms']:.1f}), step / 2^{r['step_division']}, "
+              f"{r['live_at_end']} live at the end "
               f"-> {'keeps up' if keeps_up(r) else 'falls behind'}")
     print(f"{result['particles']}: the node keeps {good} live at {RATE:g} Hz, RTF {RTF} "
           f"(falls behind at {bad})")
