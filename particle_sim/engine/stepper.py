@@ -591,7 +591,10 @@ def _recalled(memo, state, i):
     return True
 
 
-@njit(cache=True)
+# Inlined into the advance kernel, its one caller: the call passed 28 arrays a particle and a
+# tick. Inlined, the engine's tick is ~7 % faster (the same steps; BENCHMARKS.md, Live at the
+# default slow motion) and the first compile ~16 s longer.
+@njit(cache=True, forceinline=True)
 def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, density, dt, t0,
                  step, error, steps, rejected, rebounds, status, event_t, event_state, outcome,
                  guard, t_reached, bounce_count, bounce_t, bounce_data):
