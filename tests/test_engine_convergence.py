@@ -152,6 +152,8 @@ def test_the_result_does_not_depend_on_the_threads_or_their_tasks(monkeypatch):
     """The advance kernel's particles are independent: one thread, two with a fixed share each
     (chunk size 0) and two taking ADVANCE_CHUNK-particle tasks give the same states, events and
     steps, bit for bit."""
+    tasks = simulation.ADVANCE_CHUNK  # read before run() patches it
+
     def run(threads, chunk):
         monkeypatch.setattr(simulation, 'ADVANCE_CHUNK', chunk)
         sim = Simulation(scenario({'chamber': 'bv', 'seed': 7}))
@@ -172,7 +174,7 @@ def test_the_result_does_not_depend_on_the_threads_or_their_tasks(monkeypatch):
     reference = run(1, 0)
     assert len(reference[2]) > 0 and reference[0].shape[1] > 0
     threads = min(2, numba.config.NUMBA_NUM_THREADS)
-    for chunk in (0, simulation.ADVANCE_CHUNK, 1):
+    for chunk in (0, tasks, 1):
         for a, b in zip(reference, run(threads, chunk), strict=True):
             assert np.array_equal(a, b)
 
