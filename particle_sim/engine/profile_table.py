@@ -12,7 +12,8 @@ whose value and derivatives agree with the exact ones to ~1e-12 (tested); outsid
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ..kernel_cache import tracer_jit
 
 S_MAX = 1.21  # (1.1 a)^2
 N_INTERVALS = 4096
@@ -37,7 +38,7 @@ def tabulate(profile, prm: np.ndarray) -> np.ndarray:
     return coef
 
 
-@njit(cache=True)
+@tracer_jit
 def _quintic(c, k, j, t, inv_h):
     """Value, d/ds and d2/ds2 of profile j in interval k at local coordinate t."""
     c0, c1, c2 = c[k, j, 0], c[k, j, 1], c[k, j, 2]
@@ -48,7 +49,7 @@ def _quintic(c, k, j, t, inv_h):
     return f, df * inv_h, d2f * inv_h * inv_h
 
 
-@njit(cache=True)
+@tracer_jit
 def table_profile(coef, s):
     """(P, P', P'', Q, Q', Q'', Z, Z', Z'') at s in [0, S_MAX] from the table."""
     inv_h = N_INTERVALS / S_MAX
@@ -61,7 +62,7 @@ def table_profile(coef, s):
     return p[0], p[1], p[2], q[0], q[1], q[2], z[0], z[1], z[2]
 
 
-@njit(cache=True)
+@tracer_jit
 def table_values(coef, s):
     """(P, 0, 0, Q, 0, 0, Z, 0, 0) at s in [0, S_MAX]: the values only, in the profile-tuple
     layout, for velocity-only evaluations."""

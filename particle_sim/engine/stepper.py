@@ -109,6 +109,7 @@ from ..flows.axisymmetric import (
 )
 from ..flows.bidirectional_vortex import bv_profile
 from ..flows.solid_rocket_motor import srm_profile
+from ..kernel_cache import tracer_jit
 from ..physics.forces import (
     GX,
     GY,
@@ -155,7 +156,7 @@ M_PHI_NEXT, M_NEXT, M_SAMPLE, M_RATE, M_OUT = 30, 31, 37, 52, 53
 MEMO_SIZE = 59
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _profile(kind, prm, tab, s):
     """The flow profiles at s = r^2: interpolated inside the table, exact beyond it."""
     if s < S_MAX:
@@ -165,7 +166,7 @@ def _profile(kind, prm, tab, s):
     return srm_profile(s, prm)
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _to_si(smp, g):
     """A nondimensional sample (`flows.axisymmetric` slots) in SI: m/s, 1/s, 1/(m s)."""
     u = g[VELOCITY]
@@ -178,7 +179,7 @@ def _to_si(smp, g):
             smp[LAP_X] * la, smp[LAP_Y] * la, smp[LAP_Z] * la)
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def flow_sample(kind, prm, tab, g, form, p0, p1, p2):
     """Gas velocity (m/s), gradient (1/s, row-major) and Laplacian (1/(m s)) at a position (m)
     of the given form: (r, psi, z) in the local basis, or (x, y, z) in Cartesian components."""
@@ -190,7 +191,7 @@ def flow_sample(kind, prm, tab, g, form, p0, p1, p2):
     return _to_si(cartesian_sample(xs, ys, zs, _profile(kind, prm, tab, xs * xs + ys * ys)), g)
 
 
-@njit(cache=True)
+@tracer_jit
 def flow_velocity(kind, prm, tab, g, x, y, z):
     """Gas velocity (m/s) at a point (m)."""
     a = g[RADIUS]
@@ -202,7 +203,7 @@ def flow_velocity(kind, prm, tab, g, x, y, z):
     return ux * u, uy * u, uz * u
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _phi(z):
     """(e^z, phi_1(z), phi_2(z), phi_3(z), phi_4(z)), phi_k(z) = sum_j z^j / (j + k)!."""
     if abs(z) < 1.0:
@@ -221,7 +222,7 @@ def _phi(z):
     return e, p1, p2, p3, p4
 
 
-@njit(cache=True)
+@tracer_jit
 def _acceleration(smp, coef, c, wx, wy, wz):
     """dv/dt (m/s^2) of every force at the Cartesian gas sample `smp` for the slip w = u - v
     (m/s)."""
@@ -230,7 +231,7 @@ def _acceleration(smp, coef, c, wx, wy, wz):
     return lam * wx + ax, lam * wy + ay, lam * wz + az
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _frame_gravity(c, angle):
     """The gravity vector (m/s^2) in a basis turned by `angle` (rad) about the axis."""
     gx, gy = c[GX], c[GY]
@@ -240,7 +241,7 @@ def _frame_gravity(c, angle):
     return gx * ca + gy * sa, gy * ca - gx * sa, c[GZ]
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _frame_angle(fr, p, tau):
     """Angle (rad) of the basis of state p, tau (s) into the step of frame fr = (form, phi,
     r_n, Omega): theta = phi + psi / r_n (meridional), phi + Omega tau (Cartesian)."""
@@ -249,7 +250,7 @@ def _frame_angle(fr, p, tau):
     return fr[1] + fr[3] * tau
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _derivative(smp, coef, c, lam, rate, p, fr, tau):
     """N = (N_x, N_w) of the module docstring at the state p = (position, slip (m/s)) of frame
     fr, tau (s) into the step, with the gas sample `smp` there and the drag rate lambda(w) =
@@ -275,21 +276,21 @@ def _derivative(smp, coef, c, lam, rate, p, fr, tau):
             dl * wz + smp[G_ZX] * vx + smp[G_ZY] * vy + smp[G_ZZ] * vz - az)
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _stage(kind, prm, tab, g, coef, c, lam, fr, tau, p):
     """_derivative at the stage p, tau (s) into the step: the gas sampled at p's position."""
     return _derivative(flow_sample(kind, prm, tab, g, fr[0], p[0], p[1], p[2]), coef, c, lam,
                        drag_rate(coef, c, p[3], p[4], p[5]), p, fr, tau)
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _start(s, cx, cw):
     """exp(c hL) applied to s = (x, w): (x + cx w, cw w) per component."""
     return (s[0] + cx * s[3], s[1] + cx * s[4], s[2] + cx * s[5], cw * s[3], cw * s[4],
             cw * s[5])
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _plus(p, k, f):
     """p = (x, w) plus N = f with the weights k = (a_x, beta, a_w): a_x N_x + beta N_w in the
     position, a_w N_w in the slip."""
@@ -298,7 +299,7 @@ def _plus(p, k, f):
             p[5] + k[2] * f[5])
 
 
-@njit(cache=True)
+@tracer_jit
 def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     """One step of length h (s) of the stiff-order-4 exponential Runge–Kutta method of
     Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19) from the state s0 =
@@ -342,13 +343,13 @@ def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     return _plus(_plus(_plus(full, kb1, f1), kb4, f4), kb5, f5), f4, f5, kb4
 
 
-@njit(cache=True)
+@tracer_jit
 def _step_from(kind, prm, tab, g, coef, c, lam, fr, h, f1, s):
     """The state after etd_step of length h from s."""
     return etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s)[0]
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _radius2(form, p):
     """r^2 (m^2) of the position of state p."""
     if form == MERIDIONAL:
@@ -356,7 +357,7 @@ def _radius2(form, p):
     return p[0] * p[0] + p[1] * p[1]
 
 
-@njit(cache=True)
+@tracer_jit
 def _boundary(which, form, p, r_wall, z_head, length):
     """Signed distance-like boundary function, < 0 inside: wall (r^2 - r_w^2), headwall
     (z_head - z), exit (z - L)."""
@@ -367,7 +368,7 @@ def _boundary(which, form, p, r_wall, z_head, length):
     return p[2] - length
 
 
-@njit(cache=True)
+@tracer_jit
 def _crossed(form, p, r_wall, z_head, length):
     """The first boundary (WALL, HEADWALL, EXIT) the state's position is beyond, or ALIVE."""
     if _radius2(form, p) >= r_wall * r_wall:
@@ -379,7 +380,7 @@ def _crossed(form, p, r_wall, z_head, length):
     return ALIVE
 
 
-@njit(cache=True)
+@tracer_jit
 def _locate(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0, which, r_wall, z_head, length):
     """Step lengths (lo, hi) in [0, h] bracketing the crossing of boundary `which` (regula
     falsi, Illinois): the state at hi is on or beyond it, at lo inside."""
@@ -412,7 +413,7 @@ def _locate(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0, which, r_wall, z_hea
     return lo, hi
 
 
-@njit(cache=True)
+@tracer_jit
 def _gradient_norm(smp):
     """|grad u| (1/s), the Frobenius norm (the same in any orthonormal basis)."""
     norm2 = 0.0
@@ -421,7 +422,7 @@ def _gradient_norm(smp):
     return math.sqrt(norm2)
 
 
-@njit(cache=True)
+@tracer_jit
 def _step_bound(g, smp):
     """The largest step (s) allowed before error control: max_step, and step_fraction /
     |grad u| at the sample when step_fraction > 0."""
@@ -433,7 +434,7 @@ def _step_bound(g, smp):
     return h
 
 
-@njit(cache=True)
+@tracer_jit
 def _initial_step(g, smp):
     """A first step (s) for a new particle: tolerance^(1/4) / (2 |grad u|) at its position, or
     a / U if the flow is slower there (the controller corrects it within a step or two)."""
@@ -443,7 +444,7 @@ def _initial_step(g, smp):
     return 0.5 * math.sqrt(math.sqrt(g[TOLERANCE])) / flow_rate
 
 
-@njit(cache=True)
+@tracer_jit
 def _error_norm(g, lam, f4, f5, kb4):
     """The step's error estimate over the tolerance (docs/TRACER.md): b_4(hL) (N4 - N5), the
     difference of the method and its embedded third-order twin; position (r, psi = r_n dtheta,
@@ -456,14 +457,14 @@ def _error_norm(g, lam, f4, f5, kb4):
     return max(dx / g[RADIUS], dw / _speed_scale(g, lam)) / g[TOLERANCE]
 
 
-@njit(cache=True)
+@tracer_jit
 def _speed_scale(g, lam):
     """The error control's velocity scale (m/s): max(U, lam a), 1 in still gas and no drag."""
     speed = max(g[VELOCITY], lam * g[RADIUS])
     return speed if speed > 0.0 else 1.0
 
 
-@njit(cache=True)
+@tracer_jit
 def _controller_factor(err, err_prev):
     """PI step-size factor from this step's and the last accepted step's error norms."""
     if err <= 0.0:
@@ -472,13 +473,13 @@ def _controller_factor(err, err_prev):
     return min(MAX_FACTOR, max(MIN_FACTOR, f))
 
 
-@njit(cache=True)
+@tracer_jit
 def _wrap(angle):
     """The angle (rad) in [-pi, pi)."""
     return angle - TWO_PI * math.floor(angle / TWO_PI + 0.5)
 
 
-@njit(cache=True)
+@tracer_jit
 def _meridional(kind, prm, tab, g, phi, x, y, z, vx, vy, vz):
     """The meridional form of a Cartesian state (position (x, y, z) in a basis turned by phi,
     velocity v in that basis): (theta, (r, 0, z, w_r, w_theta, w_z), the gas sample there)."""
@@ -491,7 +492,7 @@ def _meridional(kind, prm, tab, g, phi, x, y, z, vx, vy, vz):
     return _wrap(phi + alpha), s, smp
 
 
-@njit(cache=True)
+@tracer_jit
 def _from_cartesian(kind, prm, tab, g, sv):
     """The tracer's state of a particle at the chamber-frame state sv = (x, v), SI: (form,
     frame angle phi (rad), state (position, slip), the gas sample there)."""
@@ -504,7 +505,7 @@ def _from_cartesian(kind, prm, tab, g, sv):
     return CARTESIAN, 0.0, (x, y, z, smp[UX] - vx, smp[UY] - vy, smp[UZ] - vz), smp
 
 
-@njit(cache=True)
+@tracer_jit
 def _to_cartesian(fr, p, smp, tau):
     """The chamber-frame state (x, v), SI, of state p (gas sample `smp`, or just the gas
     velocity there) tau (s) into the step of frame fr."""
@@ -516,7 +517,7 @@ def _to_cartesian(fr, p, smp, tau):
             vz)
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def _dense_pair(memo, i, k, tau, ex, p1, p2, p3, p4):
     """Component k of _dense: (position, slip)."""
     h = memo[i, M_H]
@@ -533,7 +534,7 @@ def _dense_pair(memo, i, k, tau, ex, p1, p2, p3, p4):
     return x, w
 
 
-@njit(cache=True)
+@tracer_jit
 def _dense(memo, i, tau):
     """The state (position, slip) tau (s) into particle i's remembered step, in that step's
     frame (docs/TRACER.md, "Dense output"): N as the quadratic A + B s + C s^2 through its
@@ -547,7 +548,7 @@ def _dense(memo, i, tau):
     return x0, x1, x2, w0, w1, w2
 
 
-@njit(cache=True)
+@tracer_jit
 def _dense_output(kind, prm, tab, g, memo, i, tau):
     """The chamber-frame state (x, v), SI, tau (s) into particle i's remembered step."""
     fr = (int(memo[i, M_FORM]), memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN])
@@ -556,7 +557,7 @@ def _dense_output(kind, prm, tab, g, memo, i, tau):
     return _to_cartesian(fr, p, gas, tau)
 
 
-@njit(cache=True)
+@tracer_jit
 def _remember_step(memo, i, fr, lam, h, s, f1, f5, f_end):
     """Keep particle i's accepted step for _dense (the layout of MEMO_SIZE)."""
     memo[i, M_FORM], memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN] = fr
@@ -568,7 +569,7 @@ def _remember_step(memo, i, fr, lam, h, s, f1, f5, f_end):
         memo[i, M_NEND + k] = f_end[k]
 
 
-@njit(cache=True)
+@tracer_jit
 def _remember_next(memo, state, i, form, phi, s, smp, rate, out):
     """Keep what particle i's next step starts from (form, frame angle, state, gas sample, drag
     rate), and write the chamber-frame state `out` to state and memory."""
@@ -581,7 +582,7 @@ def _remember_next(memo, state, i, form, phi, s, smp, rate, out):
         memo[i, M_SAMPLE + k] = smp[k]
 
 
-@njit(cache=True)
+@tracer_jit
 def _recalled(memo, state, i):
     """Whether particle i's memory holds: its chamber-frame state is the one the last call
     left (anything else, a new particle or a state written from outside, starts afresh)."""
@@ -594,7 +595,7 @@ def _recalled(memo, state, i):
 # Inlined into the advance kernel, its one caller: the call passed 28 arrays a particle and a
 # tick. Inlined, the engine's tick is ~7 % faster (the same steps; BENCHMARKS.md, Live at the
 # default slow motion) and the first compile ~16 s longer.
-@njit(cache=True, forceinline=True)
+@tracer_jit(forceinline=True)
 def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, density, dt, t0,
                  step, error, steps, rejected, rebounds, status, event_t, event_state, outcome,
                  guard, t_reached, bounce_count, bounce_t, bounce_data):
@@ -744,7 +745,7 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
     error[i] = err_prev
 
 
-@njit(cache=True)
+@tracer_jit
 def _record_bounce(i, which, t, contact, after, rebounds, steps, rejected, bounce_count,
                    bounce_t, bounce_data):
     """Particle i's rebound at time offset t (s) into the call's record: bounce_data row =
@@ -762,7 +763,7 @@ def _record_bounce(i, which, t, contact, after, rebounds, steps, rejected, bounc
     rebounds[i] += 1
 
 
-@njit(cache=True)
+@tracer_jit
 def _first_crossing(kind, prm, tab, g, coef, c, lam, fr, h, f1, s, e, r_wall, z_head, length,
                     walls):
     """The earliest boundary crossed by the step of length h from s to e (states of frame fr):
@@ -788,7 +789,7 @@ def _first_crossing(kind, prm, tab, g, coef, c, lam, fr, h, f1, s, e, r_wall, z_
     return best, which, on, flow_sample(kind, prm, tab, g, form, on[0], on[1], on[2])
 
 
-@njit(cache=True)
+@tracer_jit
 def _finite(e):
     for k in range(6):
         if not math.isfinite(e[k]):
@@ -796,7 +797,7 @@ def _finite(e):
     return True
 
 
-@njit(cache=True)
+@tracer_jit
 def _finish(i, which, t, e, status, event_t, event_state):
     """Record particle i's event: status code, time offset t (s), state e (x, v)."""
     status[i] = which

@@ -29,8 +29,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ..kernel_cache import tracer_jit
 from ..physics.parameters import WALL_MODELS, WALLS, Scenario
 
 STICK, REBOUND, ESCAPE = (WALL_MODELS.index(m) for m in ('stick', 'rebound', 'escape'))
@@ -59,13 +59,13 @@ def wall_settings(sc: Scenario) -> np.ndarray:
     return w
 
 
-@njit(cache=True)
+@tracer_jit
 def rebounds_at(settings, headwall):
     """Whether the side wall (headwall False) or the headwall has the rebound model."""
     return settings[HEAD_MODEL if headwall else SIDE_MODEL] == REBOUND
 
 
-@njit(cache=True)
+@tracer_jit
 def rebound_velocity(vx, vy, vz, nx, ny, nz, restitution, friction):
     """The rebound model: (1 - mu) v_t - e v_n n for v (m/s) at a wall of unit normal n."""
     vn = vx * nx + vy * ny + vz * nz
@@ -75,7 +75,7 @@ def rebound_velocity(vx, vy, vz, nx, ny, nz, restitution, friction):
             k * (vz - vn * nz) - restitution * vn * nz)
 
 
-@njit(cache=True)
+@tracer_jit
 def interact(settings, headwall, rebounds, min_speed, vx, vy, vz, nx, ny, nz):
     """The wall model of the side wall (headwall False) or the headwall at a contact with
     velocity v (m/s), outward normal n, after `rebounds` earlier rebounds of the particle, a
@@ -95,7 +95,7 @@ def interact(settings, headwall, rebounds, min_speed, vx, vy, vz, nx, ny, nz):
     return REBOUND, NO_GUARD, ux, uy, uz
 
 
-@njit(cache=True)
+@tracer_jit
 def side_normal(x, y):
     """Outward unit normal of the side wall at (x, y) (m): e_r (e_x on the axis)."""
     r = math.sqrt(x * x + y * y)

@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from ..flows.axisymmetric import (
     G_XX,
@@ -44,6 +43,7 @@ from ..flows.axisymmetric import (
     UY,
     UZ,
 )
+from ..kernel_cache import tracer_jit
 from .parameters import VIRTUAL_MASS_COEFFICIENT, Scenario
 
 # Layout of the constants array handed to the numba kernels.
@@ -74,7 +74,7 @@ def force_constants(sc: Scenario) -> np.ndarray:
 INV_TAU, RE_PER_SPEED, FAXEN_FACTOR, FLUID_FACTOR, GRAVITY_FACTOR, SAFFMAN_FACTOR = range(6)
 
 
-@njit(cache=True)
+@tracer_jit
 def particle_coefficients(diameter, density, c):
     """Per-particle factors (SI), in the slots above: 1/tau_eff (1/s), Re_r per m/s of slip,
     and the Faxen, fluid-acceleration, gravity and Saffman factors such that each term's
@@ -91,7 +91,7 @@ def particle_coefficients(diameter, density, c):
     return inv_tau, re_per_speed, faxen, fluid_acc, gravity, saffman
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def drag_factor(re, schiller):
     """f = C_D Re / 24: 1 (Stokes) or 1 + 0.15 Re^0.687 (Schiller-Naumann, eq. 2.23). The power
     as exp(0.687 ln Re): the same to 6e-16 relative and ~15 % cheaper than pow (five drag
@@ -101,14 +101,14 @@ def drag_factor(re, schiller):
     return 1.0
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def drag_rate(coef, c, wx, wy, wz):
     """f / tau_eff (1/s) for the slip velocity (wx, wy, wz) = u - v, m/s."""
     speed = math.sqrt(wx * wx + wy * wy + wz * wz)
     return coef[INV_TAU] * drag_factor(coef[RE_PER_SPEED] * speed, c[SCHILLER])
 
 
-@njit(cache=True)
+@tracer_jit
 def drag_slope(coef, rate):
     """d(f |w|)/d|w| / tau_eff (1/s) from the drag rate f / tau_eff (1/s) at the same slip: the
     drag deceleration's rate of change with the slip speed, f / tau_eff (Stokes) or
@@ -116,7 +116,7 @@ def drag_slope(coef, rate):
     return rate + 0.687 * (rate - coef[INV_TAU])
 
 
-@njit(cache=True, inline='always')
+@tracer_jit(inline='always')
 def other_acceleration(coef, c, sample, wx, wy, wz, gx, gy, gz):
     """Acceleration (m/s^2) of every force except drag, in the basis of `sample` (u, G
     row-major, lap u, SI; the slots of `flows.axisymmetric`): (wx, wy, wz) = u - v and the
