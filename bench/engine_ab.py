@@ -1,0 +1,108 @@
+"""Two versions of the engine in one process, their ticks interleaved (issue 16): the one way
+found to compare engines on this shared machine, whose speed moves up to ~1.7x between runs
+a minute apart (BENCHMARKS.md). A git revision's `particle_sim` is exported into a temporary
+directory as the package `particle_sim_base` (its imports are relative, so it runs beside the
+working tree's `particle_sim`); both get the same particles (the 1-50 um mix released as in
+bench/node_live.py, bv_reference.yaml), and each tick advances one engine and then the other by
+1/3 ms of simulated time (30 Hz at real-time factor 0.01), with a pause before each advance as
+between the node's ticks. Both must take the same steps (checked every tick). Prints the median
+ms a tick of each and the median of the per-tick ratios, over windows of the particles' age.
+
+    .venv/bin/python bench/engine_ab.py --base REV [--n 20000] [--ticks 150] [--threads 2]
+        [--json]
+
+numba compiles the base's kernels on first use (into the same cache, by their sources).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import io
+import json
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+MIX = ('{count: %d, position: {r: 0.5, theta: 0.0, z: 0.001}, spread: {r: 0.8, theta: 6.283, '
+       'z: 0.0}, diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}, label: live}')
+TICK = 0.01 / 30.0  # s of simulated time a tick
+GAP = 0.012  # s of pause before each advance (the node's engine waits for its next tick)
+WINDOWS = ((0, 30), (30, 90), (90, 150))
+
+
+def export_base(rev: str, into: Path) -> None:
+    """`particle_sim` of git revision `rev` as the package `particle_sim_base` under `into`."""
+    archive = subprocess.run(['git', '-C', str(REPO), 'archive', '--format=tar', rev,
+                              'particle_sim'], check=True, capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(into, filter='data')
+    (into / 'particle_sim').rename(into / 'particle_sim_base')
+
+
+def simulation(package: str, n: int):
+    """A Simulation of `package` with n particles of the mix, on bv_reference.yaml."""
+    params_file = importlib.import_module(f'{package}.physics.params_file')
+    parameters = importlib.import_module(f'{package}.physics.parameters')
+    engine = importlib.import_module(f'{package}.engine.simulation')
+    request = importlib.import_module(f'{package}.engine.request')
+    sc = parameters.scenario(params_file.read_params_file(
+        REPO / 'msg_configs' / 'bv_reference.yaml'))
+    sim = engine.Simulation(sc)
+    sim.inject(request.parse_request(MIX % n, sim.request_defaults()))
+    return sim
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--base', required=True, help='git revision to compare against')
+    parser.add_argument('--n', type=int, default=20_000, help='particles of the mix')
+    parser.add_argument('--ticks', type=int, default=150)
+    parser.add_argument('--threads', type=int, default=numba.config.NUMBA_NUM_THREADS)
+    parser.add_argument('--json', action='store_true')
+    args = parser.parse_args()
+    numba.set_num_threads(args.threads)
+    with tempfile.TemporaryDirectory(prefix='particle_sim_ab_') as tmp:
+        export_base(args.base, Path(tmp))
+        sys.path.insert(0, tmp)
+        sims = {'base': simulation('particle_sim_base', args.n),
+                'work': simulation('particle_sim', args.n)}
+        for sim in sims.values():
+            sim.warm_up()
+        ms = {name: [] for name in sims}
+        for tick in range(args.ticks):
+            steps = {}
+            for name, sim in sims.items():
+                time.sleep(GAP)
+                before = sim.accepted_steps
+                start = time.perf_counter()
+                sim.advance(TICK)
+                ms[name].append(1e3 * (time.perf_counter() - start))
+                steps[name] = sim.accepted_steps - before
+            if steps['base'] != steps['work']:
+                raise SystemExit(f'tick {tick}: the engines took different steps {steps}')
+    base, work = np.array(ms['base']), np.array(ms['work'])
+    windows = [{'ticks': [a, min(b, args.ticks)], 'base_ms': float(np.median(base[a:b])),
+                'work_ms': float(np.median(work[a:b])),
+                'median_ratio': float(np.median(base[a:b] / work[a:b]))}
+               for a, b in WINDOWS if a < args.ticks]
+    result = {'base': args.base, 'n': args.n, 'threads': args.threads, 'windows': windows}
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f'{args.n} of the mix, {args.threads} thread(s), base {args.base} against the working '
+          'tree (ms a tick, medians; ratio = base / work, the median of per-tick ratios):')
+    for w in windows:
+        print(f"  ticks {w['ticks'][0]:3d}-{w['ticks'][1]:3d}: base {w['base_ms']:6.2f}  "
+              f"work {w['work_ms']:6.2f}  ratio {w['median_ratio']:.3f}")
+
+
+if __name__ == '__main__':
+    main()
