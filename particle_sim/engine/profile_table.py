@@ -49,7 +49,10 @@ def _quintic(c, k, j, t, inv_h):
     return f, df * inv_h, d2f * inv_h * inv_h
 
 
-@tracer_jit
+# Inlined into its callers (the gas sample of every stage; 71 calls in the advance kernel):
+# the same bits, 2-5 % a tick (bench/engine_ab.py, BENCHMARKS.md), the first compile as
+# long as before.
+@tracer_jit(forceinline=True)
 def table_profile(coef, s):
     """(P, P', P'', Q, Q', Q'', Z, Z', Z'') at s in [0, S_MAX] from the table."""
     inv_h = N_INTERVALS / S_MAX
