@@ -11,10 +11,12 @@ the same Python shares one cache per version of the kernel sources:
 - root: `$NUMBA_CACHE_DIR/particle_sim` when that is set, else
   `<sys.prefix>/var/cache/particle_sim/numba` (the venv: `make setup` fills it, and the
   colcon-installed node runs on the venv's Python), else `~/.cache/particle_sim/numba`.
-- version: SHA-256 of the `.py` files of the layers the kernels are made of (`KERNEL_LAYERS`,
+- version: SHA-256 of the `.py` files of the layers the kernels are made of (`KERNEL_LAYERS`:
+  the package's root modules, this one's `tracer_jit` among them, and flows, physics, engine;
   plus a kernel's own subpackage): a kernel there can call nothing above them (SPEC §2). A change
-  to `physics/forces.py` thus also renews the stepper kernels that inline it, which numba's own
-  per-file stamp misses. Identical sources at another path (a colcon install) hit the cache.
+  to `physics/forces.py` thus also renews the stepper kernels that inline it, and a change of
+  `tracer_jit`'s options every kernel compiled with them, which numba's own per-file stamp
+  misses. Identical sources at another path (a colcon install) hit the cache.
 
 Importing this module installs the locator: `flows`, `physics` and `engine` import it first
 thing, so it is in place before any of their kernels is decorated (the package's root stays
@@ -37,9 +39,9 @@ from contextlib import contextmanager
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
-KERNEL_LAYERS = ('flows', 'physics', 'engine')
+KERNEL_LAYERS = ('', 'flows', 'physics', 'engine')  # '': the modules at the package's root
 # A first compilation's wall time on the 2-core machine, when none was measured here yet:
-# 27 s quiet, ~75 s beside other work (issue 17).
+# 59-77 s into an empty cache (2026-12-18, the machine quiet but for these runs).
 DEFAULT_COMPILE_S = 60.0
 _TIMING_FILE = 'last_compile.json'
 

@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import particle_sim.engine.stepper as stepper
 
 PACKAGE = Path(stepper.__file__).resolve().parents[1]
@@ -45,10 +47,12 @@ def test_a_copy_elsewhere_shares_the_cache(tmp_path):
     assert not Path(copy[0]).is_relative_to(tmp_path)  # not beside the copy's sources
 
 
-def test_a_change_to_an_inlined_layer_renews_the_kernels_that_use_it(tmp_path):
+@pytest.mark.parametrize('changed', ['physics/forces.py', 'kernel_cache.py'])
+def test_a_change_to_an_inlined_layer_renews_the_kernels_that_use_it(tmp_path, changed):
+    # forces are inlined into the stepper; kernel_cache.tracer_jit holds its compile options
     root = _copy(tmp_path, 'changed')
-    forces = root / 'particle_sim' / 'physics' / 'forces.py'
-    forces.write_text(forces.read_text() + '\n# a change\n')
+    source = root / 'particle_sim' / changed
+    source.write_text(source.read_text() + '\n# a change\n')
     before = [stepper.advance_kernel._cache.cache_path,
               stepper.advance_kernel._cache._impl.locator.get_source_stamp()]
     path, stamp, flow_path = _cache_of(root)
