@@ -215,11 +215,12 @@ class Simulation:
                         ps.steps, ps.rejected, ps.rebounds, n, float(dt), t_start, status,
                         event_t, event_state, outcome, guard, t_reached, bounce_count, bounce_t,
                         bounce_data)
-                recorded = (np.arange(BOUNCE_SLOTS) < bounce_count[:, None]) & \
-                    (t_start < dt)[:, None]  # (n, slots): this pass's rebounds
-                if recorded.any():
-                    bounces.append((np.nonzero(recorded)[0], bounce_t[recorded],
-                                    bounce_data[recorded]))
+                if bounce_count.any():  # the mask alone takes 0.4-0.8 ms at 20 000
+                    recorded = (np.arange(BOUNCE_SLOTS) < bounce_count[:, None]) & \
+                        (t_start < dt)[:, None]  # (n, slots): this pass's rebounds
+                    if recorded.any():
+                        bounces.append((np.nonzero(recorded)[0], bounce_t[recorded],
+                                        bounce_data[recorded]))
                 paused = (status == stepper.ALIVE) & (t_start < dt) & (t_reached < dt)
                 if not paused.any():
                     break
