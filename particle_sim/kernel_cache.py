@@ -46,19 +46,19 @@ DEFAULT_COMPILE_S = 60.0
 _TIMING_FILE = 'last_compile.json'
 
 
-
 def tracer_jit(*args, **options):
     """numba's `njit`, cached, for the functions the advance kernel calls (stepper, walls,
     profile table, forces), compiled without numba's reference counting (`_nrt=False`, a
     private option of numba's jit; numba is pinned): such a function takes and indexes arrays
-    but cannot allocate one (numba refuses to compile it). With it, every array a function
-    binds, the geometry, force constants and profile table in every stage among them, was an
-    atomic increment and decrement of the array's count, ~50 sites in the advance kernel: the
-    same steps and states bit for bit, ~15 % less time a particle's tick (BENCHMARKS.md, Live
-    at the default slow motion)."""
+    but cannot allocate one (numba refuses to compile one that would). Counted, every array a
+    function binds was an atomic increment and decrement of the array's count, ~50 sites each
+    for the geometry, profile table, flow parameters and force constants in the advance
+    kernel; uncounted, the same steps and states bit for bit, 1.15-1.25x a tick (BENCHMARKS.md,
+    Live at the default slow motion)."""
     from numba import njit
 
     return njit(*args, cache=True, _nrt=False, **options)
+
 
 def cache_roots() -> list[Path]:
     """The directories tried for the cache, in order (the first writable one is used)."""
