@@ -40,8 +40,12 @@ WINDOWS = ((0, 30), (30, 90), (90, 150))
 
 def export_base(rev: str, into: Path) -> None:
     """`particle_sim` of git revision `rev` as the package `particle_sim_base` under `into`."""
-    archive = subprocess.run(['git', '-C', str(REPO), 'archive', '--format=tar', rev,
-                              'particle_sim'], check=True, capture_output=True).stdout
+    done = subprocess.run(['git', '-C', str(REPO), 'archive', '--format=tar', rev,
+                           'particle_sim'], capture_output=True)
+    if done.returncode:
+        raise SystemExit(f'cannot export particle_sim at {rev!r}: '
+                         f'{done.stderr.decode().strip()}')
+    archive = done.stdout
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
         tar.extractall(into, filter='data')
     (into / 'particle_sim').rename(into / 'particle_sim_base')
@@ -72,8 +76,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix='particle_sim_ab_') as tmp:
         export_base(args.base, Path(tmp))
         sys.path.insert(0, tmp)
-        sims = {'base': simulation('particle_sim_base', args.n),
-                'work': simulation('particle_sim', args.n)}
+        try:
+            base = simulation('particle_sim_base', args.n)
+        except Exception as exc:  # an older engine: another parameter set, another API
+            raise SystemExit(f'the engine at {args.base} cannot run this bench (today\'s '
+                             'bv_reference.yaml and request): '
+                             f'{type(exc).__name__}: {exc}') from exc
+        sims = {'base': base, 'work': simulation('particle_sim', args.n)}
         for sim in sims.values():
             sim.warm_up()
         ms = {name: [] for name in sims}
