@@ -29,10 +29,9 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from tick_parts import MIX  # the mix released as in bench/node_live.py
 
 REPO = Path(__file__).resolve().parents[1]
-MIX = ('{count: %d, position: {r: 0.5, theta: 0.0, z: 0.001}, spread: {r: 0.8, theta: 6.283, '
-       'z: 0.0}, diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}, label: live}')
 TICK = 0.01 / 30.0  # s of simulated time a tick
 GAP = 0.012  # s of pause before each advance (the node's engine waits for its next tick)
 WINDOWS = ((0, 30), (30, 90), (90, 150))
@@ -45,8 +44,7 @@ def export_base(rev: str, into: Path) -> None:
     if done.returncode:
         raise SystemExit(f'cannot export particle_sim at {rev!r}: '
                          f'{done.stderr.decode().strip()}')
-    archive = done.stdout
-    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+    with tarfile.open(fileobj=io.BytesIO(done.stdout)) as tar:
         tar.extractall(into, filter='data')
     (into / 'particle_sim').rename(into / 'particle_sim_base')
 
