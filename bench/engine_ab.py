@@ -5,11 +5,14 @@ directory as the package `particle_sim_base` (its imports are relative, so it ru
 working tree's `particle_sim`); both get the same particles (the 1-50 um mix released as in
 bench/node_live.py, bv_reference.yaml), and each tick advances one engine and then the other by
 1/3 ms of simulated time (30 Hz at real-time factor 0.01), with a pause before each advance as
-between the node's ticks. Both must take the same steps (checked every tick). Prints the median
-ms a tick of each and the median of the per-tick ratios, over windows of the particles' age.
+between the node's ticks. Both must take the same steps (checked every tick), unless
+`--steps-may-differ` (a change that moves the results by round-off, which in time moves a step
+count): then each window also gives both engines' accepted steps and the ratio of their ms per
+step. Prints the median ms a tick of each and the median of the per-tick ratios, over windows of
+the particles' age.
 
     .venv/bin/python bench/engine_ab.py --base REV [--n 20000] [--ticks 150] [--threads 2]
-        [--json]
+        [--steps-may-differ] [--json]
 
 numba compiles the base's kernels on first use (into the same cache, by their sources).
 """
@@ -68,6 +71,8 @@ def main() -> None:
     parser.add_argument('--n', type=int, default=20_000, help='particles of the mix')
     parser.add_argument('--ticks', type=int, default=150)
     parser.add_argument('--threads', type=int, default=numba.config.NUMBA_NUM_THREADS)
+    parser.add_argument('--steps-may-differ', action='store_true',
+                        help='compare engines whose results differ by round-off')
     parser.add_argument('--json', action='store_true')
     args = parser.parse_args()
     numba.set_num_threads(args.threads)
@@ -84,21 +89,26 @@ def main() -> None:
         for sim in sims.values():
             sim.warm_up()
         ms = {name: [] for name in sims}
+        steps = {name: [] for name in sims}
         for tick in range(args.ticks):
-            steps = {}
             for name, sim in sims.items():
                 time.sleep(GAP)
                 before = sim.accepted_steps
                 start = time.perf_counter()
                 sim.advance(TICK)
                 ms[name].append(1e3 * (time.perf_counter() - start))
-                steps[name] = sim.accepted_steps - before
-            if steps['base'] != steps['work']:
-                raise SystemExit(f'tick {tick}: the engines took different steps {steps}')
+                steps[name].append(sim.accepted_steps - before)
+            if steps['base'][-1] != steps['work'][-1] and not args.steps_may_differ:
+                raise SystemExit(f"tick {tick}: the engines took different steps "
+                                 f"{ {name: taken[-1] for name, taken in steps.items()} }")
     base, work = np.array(ms['base']), np.array(ms['work'])
+    base_steps, work_steps = np.array(steps['base']), np.array(steps['work'])
     windows = [{'ticks': [a, min(b, args.ticks)], 'base_ms': float(np.median(base[a:b])),
                 'work_ms': float(np.median(work[a:b])),
-                'median_ratio': float(np.median(base[a:b] / work[a:b]))}
+                'median_ratio': float(np.median(base[a:b] / work[a:b])),
+                'base_steps': int(base_steps[a:b].sum()), 'work_steps': int(work_steps[a:b].sum()),
+                'per_step_ratio': float(np.median(base[a:b] / base_steps[a:b]
+                                                  / (work[a:b] / work_steps[a:b])))}
                for a, b in WINDOWS if a < args.ticks]
     result = {'base': args.base, 'n': args.n, 'threads': args.threads, 'windows': windows}
     if args.json:
@@ -107,8 +117,10 @@ def main() -> None:
     print(f'{args.n} of the mix, {args.threads} thread(s), base {args.base} against the working '
           'tree (ms a tick, medians; ratio = base / work, the median of per-tick ratios):')
     for w in windows:
+        steps = (f"  steps {w['base_steps']} / {w['work_steps']}, "
+                 f"per step {w['per_step_ratio']:.3f}" if args.steps_may_differ else '')
         print(f"  ticks {w['ticks'][0]:3d}-{w['ticks'][1]:3d}: base {w['base_ms']:6.2f}  "
-              f"work {w['work_ms']:6.2f}  ratio {w['median_ratio']:.3f}")
+              f"work {w['work_ms']:6.2f}  ratio {w['median_ratio']:.3f}{steps}")
 
 
 if __name__ == '__main__':

@@ -119,17 +119,10 @@ class Simulation:
         self._prm = self.flow.params
         self._tab = tabulate(self.flow.profile, self._prm)
         self._c = force_constants(sc)
-        g = np.zeros(stepper.N_GEOMETRY)
-        g[stepper.RADIUS] = sc.radius
-        g[stepper.VELOCITY] = sc.velocity_scale
-        g[stepper.LENGTH] = sc.length
-        g[stepper.SURFACE_CONTACT] = float(p['walls.contact'] == 'surface')
-        g[stepper.WALL_RADIUS] = p['wall_radius_ratio'] * sc.radius
-        g[stepper.MAX_STEP] = p['max_step']
-        g[stepper.STEP_FRACTION] = p['step_fraction']
-        g[stepper.TOLERANCE] = p['tolerance']
-        g[stepper.AXIS_RADIUS] = stepper.AXIS_RADIUS_RATIO * sc.radius
-        self._g = g
+        self._g = stepper.geometry(
+            sc.radius, sc.velocity_scale, sc.length, float(p['walls.contact'] == 'surface'),
+            p['wall_radius_ratio'] * sc.radius, p['max_step'], p['step_fraction'],
+            p['tolerance'])
         self._walls = walls.wall_settings(sc)
         self.particles.max_particles = p['max_particles']
         self.particles.forget_steps()

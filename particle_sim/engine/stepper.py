@@ -119,6 +119,7 @@ from ..physics.forces import (
     other_acceleration,
     particle_coefficients,
 )
+from ..physics.powers import power_tables, table_power
 from .profile_table import S_MAX, table_profile, table_values
 from .walls import REBOUND, interact, rebounds_at, side_normal
 
@@ -136,14 +137,18 @@ MERIDIONAL, CARTESIAN = 0, 1
 _INV_FACTORIAL = 1.0 / np.array([math.factorial(k) for k in range(21)], dtype=np.float64)
 
 # Layout of the geometry/step array `g`.
+# INV_RADIUS, GRADIENT_SCALE and LAPLACIAN_SCALE are 1 / a, U / a and U / a^2 (`geometry`).
 (RADIUS, VELOCITY, LENGTH, SURFACE_CONTACT, MAX_STEP, STEP_FRACTION, WALL_RADIUS, TOLERANCE,
- AXIS_RADIUS) = range(9)
-N_GEOMETRY = 9
+ AXIS_RADIUS, INV_RADIUS, GRADIENT_SCALE, LAPLACIAN_SCALE) = range(12)
+N_GEOMETRY = 12
 AXIS_RADIUS_RATIO = 1e-3  # r / a below which a particle is traced in the Cartesian form
 AXIS_HYSTERESIS = 2.0  # it returns to the meridional form beyond this times AXIS_RADIUS
 MAX_REJECTIONS = 60  # rejected steps in a row before the particle is INVALID
 # PI step-size controller (Gustafsson): exponents 0.7/k and 0.4/k for an error of order k = 4.
 SAFETY, ALPHA, BETA, MIN_FACTOR, MAX_FACTOR = 0.9, 0.175, 0.1, 0.2, 5.0
+# err^-ALPHA and err_prev^BETA from tables (`physics.powers`)
+_ERR_SCALE, _ERR_MANTISSA, _ERR_INVERSE, _ERR_SERIES = power_tables(repr(-ALPHA))
+_PREV_SCALE, _PREV_MANTISSA, _PREV_INVERSE, _PREV_SERIES = power_tables(repr(BETA))
 TWO_PI = 2.0 * math.pi
 # The tracer's memory of a particle between calls (`ParticleSet.memo`, one row per particle):
 # its last accepted step, for the dense output (frame form, angle phi, r_n, spin; frozen drag
@@ -154,6 +159,21 @@ TWO_PI = 2.0 * math.pi
 M_START, M_N1, M_N5, M_NEND = 6, 12, 18, 24
 M_PHI_NEXT, M_NEXT, M_SAMPLE, M_RATE, M_OUT = 30, 31, 37, 52, 53
 MEMO_SIZE = 59
+
+
+def geometry(radius, velocity, length, surface_contact, wall_radius, max_step, step_fraction,
+             tolerance):
+    """The geometry/step array `g` (SI): chamber radius a, velocity scale U, length, 1 for
+    surface contact (else 0), wall radius, max_step, step_fraction, tolerance."""
+    g = np.zeros(N_GEOMETRY)
+    g[RADIUS], g[VELOCITY], g[LENGTH] = radius, velocity, length
+    g[SURFACE_CONTACT], g[WALL_RADIUS] = surface_contact, wall_radius
+    g[MAX_STEP], g[STEP_FRACTION], g[TOLERANCE] = max_step, step_fraction, tolerance
+    g[AXIS_RADIUS] = AXIS_RADIUS_RATIO * radius
+    g[INV_RADIUS] = 1.0 / radius
+    g[GRADIENT_SCALE] = velocity / radius
+    g[LAPLACIAN_SCALE] = g[GRADIENT_SCALE] / radius
+    return g
 
 
 @tracer_jit(inline='always')
@@ -169,9 +189,7 @@ def _profile(kind, prm, tab, s):
 @tracer_jit(inline='always')
 def _to_si(smp, g):
     """A nondimensional sample (`flows.axisymmetric` slots) in SI: m/s, 1/s, 1/(m s)."""
-    u = g[VELOCITY]
-    ga = u / g[RADIUS]
-    la = ga / g[RADIUS]
+    u, ga, la = g[VELOCITY], g[GRADIENT_SCALE], g[LAPLACIAN_SCALE]
     return (smp[UX] * u, smp[UY] * u, smp[UZ] * u,
             smp[G_XX] * ga, smp[G_XY] * ga, smp[G_XZ] * ga,
             smp[G_YX] * ga, smp[G_YY] * ga, smp[G_YZ] * ga,
@@ -183,19 +201,19 @@ def _to_si(smp, g):
 def flow_sample(kind, prm, tab, g, form, p0, p1, p2):
     """Gas velocity (m/s), gradient (1/s, row-major) and Laplacian (1/(m s)) at a position (m)
     of the given form: (r, psi, z) in the local basis, or (x, y, z) in Cartesian components."""
-    a = g[RADIUS]
+    inv_a = g[INV_RADIUS]
     if form == MERIDIONAL:
-        rs, zs = p0 / a, p2 / a
+        rs, zs = p0 * inv_a, p2 * inv_a
         return _to_si(meridional_sample(rs, zs, _profile(kind, prm, tab, rs * rs)), g)
-    xs, ys, zs = p0 / a, p1 / a, p2 / a
+    xs, ys, zs = p0 * inv_a, p1 * inv_a, p2 * inv_a
     return _to_si(cartesian_sample(xs, ys, zs, _profile(kind, prm, tab, xs * xs + ys * ys)), g)
 
 
 @tracer_jit
 def flow_velocity(kind, prm, tab, g, x, y, z):
     """Gas velocity (m/s) at a point (m)."""
-    a = g[RADIUS]
-    xs, ys, zs = x / a, y / a, z / a
+    inv_a = g[INV_RADIUS]
+    xs, ys, zs = x * inv_a, y * inv_a, z * inv_a
     s = xs * xs + ys * ys
     prof = table_values(tab, s) if s < S_MAX else _profile(kind, prm, tab, s)
     ux, uy, uz = cartesian_velocity(xs, ys, zs, prof)
@@ -207,14 +225,34 @@ def flow_velocity(kind, prm, tab, g, x, y, z):
 def _phi(z):
     """(e^z, phi_1(z), phi_2(z), phi_3(z), phi_4(z)), phi_k(z) = sum_j z^j / (j + k)!."""
     if abs(z) < 1.0:
-        p4 = 0.0
-        for j in range(16, -1, -1):
-            p4 = p4 * z + _INV_FACTORIAL[j + 4]
-        p3 = 1.0 / 6.0 + z * p4
-        p2 = 0.5 + z * p3
-        p1 = 1.0 + z * p2
-        return 1.0 + z * p1, p1, p2, p3, p4
-    e = math.exp(z)
+        return _phi_series(z)
+    return _phi_of_exp(z, math.exp(z))
+
+
+@tracer_jit(inline='always')
+def _phi_twice(z):
+    """_phi at z / 2 and at z, e^z as (e^(z/2))^2 when |z| >= 1 (one exp fewer a step)."""
+    half = _phi(0.5 * z)
+    if abs(z) < 1.0:
+        return half, _phi_series(z)
+    return half, _phi_of_exp(z, half[0] * half[0])
+
+
+@tracer_jit(inline='always')
+def _phi_series(z):
+    """_phi for |z| < 1, from the series."""
+    p4 = 0.0
+    for j in range(16, -1, -1):
+        p4 = p4 * z + _INV_FACTORIAL[j + 4]
+    p3 = 1.0 / 6.0 + z * p4
+    p2 = 0.5 + z * p3
+    p1 = 1.0 + z * p2
+    return 1.0 + z * p1, p1, p2, p3, p4
+
+
+@tracer_jit(inline='always')
+def _phi_of_exp(z, e):
+    """_phi for |z| >= 1 from e = e^z, by the recurrence phi_(k+1) = (phi_k - 1/k!) / z."""
     p1 = (e - 1.0) / z
     p2 = (p1 - 1.0) / z
     p3 = (p2 - 0.5) / z
@@ -251,11 +289,9 @@ def _frame_angle(fr, p, tau):
 
 
 @tracer_jit(inline='always')
-def _derivative(smp, coef, c, lam, rate, p, fr, tau):
-    """N = (N_x, N_w) of the module docstring at the state p = (position, slip (m/s)) of frame
-    fr, tau (s) into the step, with the gas sample `smp` there and the drag rate lambda(w) =
-    `rate` (1/s): N_x (m/s) and N_w = (lam - lambda(w)) w + G (u - w) - a(w) + spin J w
-    (m/s^2), spin = theta' (meridional) or Omega (Cartesian)."""
+def _rates(smp, coef, c, p, fr, tau):
+    """The parts of N (`_derivative`) that do not depend on the drag: N_x (m/s) and K = G (u - w)
+    - a(w) + spin J w (m/s^2), N_w = (lam - lambda(w)) w + K."""
     wx, wy, wz = p[3], p[4], p[5]
     ux, uy, uz = smp[UX], smp[UY], smp[UZ]
     vx, vy, vz = ux - wx, uy - wy, uz - wz
@@ -269,11 +305,27 @@ def _derivative(smp, coef, c, lam, rate, p, fr, tau):
         nx, ny = ux + spin * p[1], uy - spin * p[0]
     gx, gy, gz = _frame_gravity(c, _frame_angle(fr, p, tau))
     ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz, gx, gy, gz)
-    dl = lam - rate
     return (nx, ny, uz,
-            dl * wx + smp[G_XX] * vx + smp[G_XY] * vy + smp[G_XZ] * vz - ax + spin * wy,
-            dl * wy + smp[G_YX] * vx + smp[G_YY] * vy + smp[G_YZ] * vz - ay - spin * wx,
-            dl * wz + smp[G_ZX] * vx + smp[G_ZY] * vy + smp[G_ZZ] * vz - az)
+            smp[G_XX] * vx + smp[G_XY] * vy + smp[G_XZ] * vz - ax + spin * wy,
+            smp[G_YX] * vx + smp[G_YY] * vy + smp[G_YZ] * vz - ay - spin * wx,
+            smp[G_ZX] * vx + smp[G_ZY] * vy + smp[G_ZZ] * vz - az)
+
+
+@tracer_jit(inline='always')
+def _with_drag(k, lam, rate, p):
+    """N from `_rates`' k at the state p with the frozen slope lam and the drag rate `rate`
+    (1/s) there."""
+    dl = lam - rate
+    return k[0], k[1], k[2], dl * p[3] + k[3], dl * p[4] + k[4], dl * p[5] + k[5]
+
+
+@tracer_jit(inline='always')
+def _derivative(smp, coef, c, lam, rate, p, fr, tau):
+    """N = (N_x, N_w) of the module docstring at the state p = (position, slip (m/s)) of frame
+    fr, tau (s) into the step, with the gas sample `smp` there and the drag rate lambda(w) =
+    `rate` (1/s): N_x (m/s) and N_w = (lam - lambda(w)) w + G (u - w) - a(w) + spin J w
+    (m/s^2), spin = theta' (meridional) or Omega (Cartesian)."""
+    return _with_drag(_rates(smp, coef, c, p, fr, tau), lam, rate, p)
 
 
 @tracer_jit(inline='always')
@@ -313,8 +365,7 @@ def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     (the stage at t + h); for the dense output, the fifth's (at t + h / 2); and the fourth's
     weights in the result.
     """
-    e2, q1, q2, q3, q4 = _phi(-0.5 * lam * h)  # phi_k(c z), c = 1/2
-    e1, p1, p2, p3, p4 = _phi(-lam * h)  # phi_k(z)
+    (e2, q1, q2, q3, q4), (e1, p1, p2, p3, p4) = _phi_twice(-lam * h)  # phi_k(c z), c = 1/2, 1
     hh = 0.5 * h
     h4 = 0.25 * h
     cx2, cx1 = -hh * q1, -h * p1  # the -w coupling of exp(c hL) in the position row
@@ -469,7 +520,9 @@ def _controller_factor(err, err_prev):
     """PI step-size factor from this step's and the last accepted step's error norms."""
     if err <= 0.0:
         return MAX_FACTOR
-    f = SAFETY * math.exp(BETA * math.log(err_prev) - ALPHA * math.log(err))
+    f = (SAFETY * table_power(err, -ALPHA, _ERR_SCALE, _ERR_MANTISSA, _ERR_INVERSE, _ERR_SERIES)
+         * table_power(err_prev, BETA, _PREV_SCALE, _PREV_MANTISSA, _PREV_INVERSE,
+                       _PREV_SERIES))
     return min(MAX_FACTOR, max(MIN_FACTOR, f))
 
 
@@ -638,10 +691,17 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
     lead[i] = -1.0
     h = step[i] if step[i] > 0.0 else _initial_step(g, smp0)
     err_prev = error[i] if error[i] > 0.0 else 1.0
+    # The next step's K (`_rates`) carried from the last step's result, where it was found for
+    # the error estimate: the same in the meridional form at theta' and r_n of the new step (but
+    # for N_psi, rho = 1 there: u_theta), unless gravity turns with the basis.
+    carry = c[GX] == 0.0 and c[GY] == 0.0
+    carried = False
+    k0 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     while dt - t > 1e-14 * dt:
         r2 = _radius2(form, s)
         if form == MERIDIONAL and r2 < r_axis * r_axis:  # (r, 0, z) is Cartesian at phi
             form = CARTESIAN
+            carried = False
         elif form == CARTESIAN and r2 > 0.0 and r2 >= (AXIS_HYSTERESIS * r_axis) ** 2:
             vel = (smp0[UX] - s[3], smp0[UY] - s[4], smp0[UZ] - s[5])
             phi, s, smp0 = _meridional(kind, prm, tab, g, phi, s[0], s[1], s[2], vel[0],
@@ -651,10 +711,11 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
         fr = (form, phi, s[0], spin)
         h = min(h, _step_bound(g, smp0))
         lam = drag_slope(coef, rate0)
-        f1 = _derivative(smp0, coef, c, lam, rate0, s, fr, 0.0)
+        f1 = _with_drag(k0, lam, rate0, s) if carried else \
+            _derivative(smp0, coef, c, lam, rate0, s, fr, 0.0)
         misses = 0
         cut = False  # the step ends at the call's end (a crossing found past it)
-        smp1, rate1, f_end = smp0, rate0, f1
+        smp1, rate1, f_end, k_end = smp0, rate0, f1, f1
         while True:  # until a step is accepted: finite, within the tolerance, any crossing located
             h_try = min(h, dt - t) if cut else h
             e, f4, f5, kb4 = etd_step(kind, prm, tab, g, coef, c, lam, fr, h_try, f1, s)
@@ -662,7 +723,8 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
             if _finite(e):
                 smp1 = flow_sample(kind, prm, tab, g, form, e[0], e[1], e[2])
                 rate1 = drag_rate(coef, c, e[3], e[4], e[5])
-                f_end = _derivative(smp1, coef, c, lam, rate1, e, fr, h_try)
+                k_end = _rates(smp1, coef, c, e, fr, h_try)
+                f_end = _with_drag(k_end, lam, rate1, e)
                 err = _error_norm(g, lam, f4, f_end, kb4)
             which, best = ALIVE, h_try
             if err <= 1.0:
@@ -708,6 +770,7 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
                 s = (e[0], 0.0, e[2], reflected[3], reflected[4], reflected[5]) \
                     if form == MERIDIONAL else reflected
                 smp0, rate0 = smp1, drag_rate(coef, c, s[3], s[4], s[5])
+                carried = False
                 if bounce_count[i] == bounce_t.shape[1]:  # the call's record is full: pause
                     t_reached[i] = t
                     break
@@ -734,6 +797,8 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
             return
         t += h_try
         phi, s, smp0, rate0 = phi_next, s_next, smp1, rate1
+        carried = carry and form == MERIDIONAL
+        k0 = (k_end[0], smp1[UY], k_end[2], k_end[3], k_end[4], k_end[5])
     out = _to_cartesian((form, phi, s[0], 0.0), s, smp0, 0.0)
     if t_reached[i] < dt:  # paused: the next pass starts from the chamber-frame state
         for k in range(6):

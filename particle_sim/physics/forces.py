@@ -45,6 +45,7 @@ from ..flows.axisymmetric import (
 )
 from ..kernel_cache import tracer_jit
 from .parameters import VIRTUAL_MASS_COEFFICIENT, Scenario
+from .powers import power_tables, table_power
 
 # Layout of the constants array handed to the numba kernels.
 MU, RHO_F, C_M, DRAG, SCHILLER, FAXEN, PRESSURE, SAFFMAN, GRAVITY, GX, GY, GZ = range(12)
@@ -91,21 +92,26 @@ def particle_coefficients(diameter, density, c):
     return inv_tau, re_per_speed, faxen, fluid_acc, gravity, saffman
 
 
+# Re^0.687 as (Re^2)^0.3435 (`powers`): five drag rates a tracer step.
+SN_POWER = '0.3435'
+_SN_SCALE, _SN_MANTISSA, _SN_INVERSE, _SN_SERIES = power_tables(SN_POWER)
+
+
 @tracer_jit(inline='always')
-def drag_factor(re, schiller):
-    """f = C_D Re / 24: 1 (Stokes) or 1 + 0.15 Re^0.687 (Schiller-Naumann, eq. 2.23). The power
-    as exp(0.687 ln Re): the same to 6e-16 relative and ~15 % cheaper than pow (five drag
-    rates a tracer step)."""
-    if schiller > 0.0 and re > 0.0:
-        return 1.0 + 0.15 * math.exp(0.687 * math.log(re))
+def drag_factor(re2, schiller):
+    """f = C_D Re / 24 from Re^2: 1 (Stokes) or 1 + 0.15 Re^0.687 (Schiller-Naumann, eq. 2.23),
+    the power from tables (`physics.powers`: no square root of the slip speed, no exp or log)."""
+    if schiller > 0.0 and re2 > 0.0:
+        return 1.0 + 0.15 * table_power(re2, 0.3435, _SN_SCALE, _SN_MANTISSA, _SN_INVERSE,
+                                        _SN_SERIES)
     return 1.0
 
 
 @tracer_jit(inline='always')
 def drag_rate(coef, c, wx, wy, wz):
     """f / tau_eff (1/s) for the slip velocity (wx, wy, wz) = u - v, m/s."""
-    speed = math.sqrt(wx * wx + wy * wy + wz * wz)
-    return coef[INV_TAU] * drag_factor(coef[RE_PER_SPEED] * speed, c[SCHILLER])
+    k = coef[RE_PER_SPEED]
+    return coef[INV_TAU] * drag_factor(k * k * (wx * wx + wy * wy + wz * wz), c[SCHILLER])
 
 
 @tracer_jit
