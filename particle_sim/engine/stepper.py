@@ -253,10 +253,11 @@ def _phi_series(z):
 @tracer_jit(inline='always')
 def _phi_of_exp(z, e):
     """_phi for |z| >= 1 from e = e^z, by the recurrence phi_(k+1) = (phi_k - 1/k!) / z."""
-    p1 = (e - 1.0) / z
-    p2 = (p1 - 1.0) / z
-    p3 = (p2 - 0.5) / z
-    p4 = (p3 - 1.0 / 6.0) / z
+    inv_z = 1.0 / z
+    p1 = (e - 1.0) * inv_z
+    p2 = (p1 - 1.0) * inv_z
+    p3 = (p2 - 0.5) * inv_z
+    p4 = (p3 - 1.0 / 6.0) * inv_z
     return e, p1, p2, p3, p4
 
 
@@ -296,9 +297,9 @@ def _rates(smp, coef, c, p, fr, tau):
     ux, uy, uz = smp[UX], smp[UY], smp[UZ]
     vx, vy, vz = ux - wx, uy - wy, uz - wz
     if fr[0] == MERIDIONAL:
-        r = p[0] if p[0] > 0.0 else math.nan  # a stage across the axis: the step is retried
-        spin = vy / r
-        rho = fr[2] / r
+        inv_r = 1.0 / p[0] if p[0] > 0.0 else math.nan  # a stage across the axis: retried
+        spin = vy * inv_r
+        rho = fr[2] * inv_r
         nx, ny = ux, rho * uy + (1.0 - rho) * wy
     else:
         spin = fr[3]
@@ -578,8 +579,10 @@ def _dense_pair(memo, i, k, tau, ex, p1, p2, p3, p4):
     a_x, a_w = memo[i, M_N1 + k], memo[i, M_N1 + 3 + k]
     m_x, m_w = memo[i, M_N5 + k], memo[i, M_N5 + 3 + k]
     e_x, e_w = memo[i, M_NEND + k], memo[i, M_NEND + 3 + k]
-    b_x, b_w = (4.0 * m_x - 3.0 * a_x - e_x) / h, (4.0 * m_w - 3.0 * a_w - e_w) / h
-    c_x, c_w = 2.0 * (a_x - 2.0 * m_x + e_x) / (h * h), 2.0 * (a_w - 2.0 * m_w + e_w) / (h * h)
+    inv_h = 1.0 / h
+    b_x, b_w = (4.0 * m_x - 3.0 * a_x - e_x) * inv_h, (4.0 * m_w - 3.0 * a_w - e_w) * inv_h
+    c_x = 2.0 * (a_x - 2.0 * m_x + e_x) * inv_h * inv_h
+    c_w = 2.0 * (a_w - 2.0 * m_w + e_w) * inv_h * inv_h
     w = ex * w0 + tau * (p1 * a_w + tau * (p2 * b_w + 2.0 * tau * p3 * c_w))
     x = (x0 + tau * (a_x - p1 * w0 - tau * p2 * a_w)
          + tau * tau * (0.5 * b_x - tau * p3 * b_w)

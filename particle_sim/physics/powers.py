@@ -7,7 +7,7 @@ the leading mantissa bits, so that
     x^a = (2^e)^a  m_j^a  (1 + d)^a,    d = r / m_j < 2^-MANTISSA_BITS,
 
 the first two factors from tables (made in decimal arithmetic, each rounded once) and the last
-from its binomial series to DEGREE (truncation < 1e-18): within a few ulp of x^a, as accurate as
+from its binomial series to DEGREE (truncation < 1e-16): within a few ulp of x^a, as accurate as
 exp(a ln x), whose error grows with |a ln x|. Zero, subnormal, infinite and NaN x take exp(a ln
 x) itself.
 """
@@ -24,8 +24,8 @@ from numba.extending import intrinsic
 
 from ..kernel_cache import tracer_jit
 
-MANTISSA_BITS = 7
-DEGREE = 7
+MANTISSA_BITS = 10
+DEGREE = 4  # (1 + d)^a to d^4, by Estrin's scheme (a short chain of dependent operations)
 _SHIFT = 52 - MANTISSA_BITS
 _LOW = (1 << _SHIFT) - 1
 _J_MASK = (1 << MANTISSA_BITS) - 1
@@ -68,7 +68,6 @@ def table_power(x, a, scale, mantissa, inverse, series):
         return math.exp(a * math.log(x))
     j = (b >> _SHIFT) & _J_MASK
     d = float(b & _LOW) * _ULP_OF_ONE * inverse[j]
-    p = series[DEGREE]
-    for n in range(DEGREE - 1, -1, -1):
-        p = p * d + series[n]
+    d2 = d * d
+    p = (1.0 + series[1] * d) + d2 * ((series[2] + series[3] * d) + d2 * series[4])
     return scale[k] * mantissa[j] * p
