@@ -18,7 +18,6 @@ import decimal
 import math
 
 import numpy as np
-from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
@@ -36,7 +35,7 @@ _ULP_OF_ONE = 2.0 ** -52
 def _bits(typingctx, x):
     """The IEEE 754 bits of a float64, as an int64."""
     def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
+        return builder.bitcast(args[0], context.get_value_type(types.int64))
     return types.int64(types.float64), codegen
 
 
