@@ -266,6 +266,8 @@ def test_pacer_gives_the_engine_what_the_rest_of_the_tick_leaves(monkeypatch) ->
 
 
 def test_pacer_runs_the_advance_on_its_thread_and_raises_its_error_in_collect() -> None:
+    """The advance runs on the engine thread, `engine_idle` clear meanwhile (also when it
+    fails); its error is raised in collect()."""
     sim = Simulation(scenario({'real_time_factor': 0.01, 'publish_rate': 30.0}))
     sim.add_particles(np.array([[0.05, 0.0, 0.2]]), None, 25e-6, 300.0)
     pacer = TickPacer(sim)
@@ -273,22 +275,26 @@ def test_pacer_runs_the_advance_on_its_thread_and_raises_its_error_in_collect() 
 
     def on_which_thread(dt: float) -> EventBatch:
         threads.append(threading.get_ident())
+        assert not pacer.engine_idle.is_set()  # the recording's writer waits meanwhile
         return advance(dt)
 
     sim.advance = on_which_thread
     assert pacer.collect() is None  # nothing in flight
+    assert pacer.engine_idle.is_set()
     pacer.begin()
     with pytest.raises(RuntimeError, match='already in flight'):
         pacer.begin()
     batch = pacer.collect()
     assert isinstance(batch, EventBatch) and sim.t == pytest.approx(0.01 / 30)
     assert len(threads) == 1 and threads[0] != threading.get_ident()  # not the caller's
+    assert pacer.engine_idle.is_set()
     assert pacer.collect() is None
     sim.advance = lambda dt: 1 / 0
     pacer.begin()
     with pytest.raises(ZeroDivisionError):
         pacer.collect()
     assert pacer.collect() is None  # the failed advance is not in flight any more
+    assert pacer.engine_idle.is_set()
     pacer.close()
 
 

@@ -404,3 +404,41 @@ def test_api_edges_and_threads(tmp_path: Path) -> None:
     assert not rec.failed
     texts = sorted(decode(m.type_name, m.data).data for m in iter_messages(path, [EVENTS]))
     assert texts == sorted(f"{k} {i}" for k in range(4) for i in range(200))
+
+
+def test_the_writer_waits_for_its_gate_and_not_forever(tmp_path: Path) -> None:
+    """A clear gate holds what is queued (the node clears it while its engine advances); set,
+    the queue is written at once; never set, it is written after GATE_HOLD_S, and close() does
+    not hang."""
+    import threading
+    import time
+
+    from particle_sim.recording.mcap_writer import GATE_HOLD_S
+
+    def written(rec: McapRecorder) -> int:
+        return rec.written.message_count
+
+    gate = threading.Event()
+    data = serialize_message(String(data='x'))
+    with McapRecorder(tmp_path / 'held.mcap', gate=gate) as rec:
+        rec.add_topic('/t', 'std_msgs/msg/String')
+        rec.write('/t', data, 1)
+        time.sleep(0.3 * GATE_HOLD_S)
+        assert written(rec) == 0
+        rec.write('/t', data, 2)
+        gate.set()
+        deadline = time.monotonic() + 5.0
+        while written(rec) < 2 and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert written(rec) == 2
+    gate.clear()
+    start = time.monotonic()
+    with McapRecorder(tmp_path / 'never.mcap', gate=gate) as rec:
+        rec.add_topic('/t', 'std_msgs/msg/String')
+        for k in range(50):
+            rec.write('/t', data, k + 1)
+        while written(rec) < 50 and time.monotonic() - start < 5.0:
+            time.sleep(0.001)
+        assert written(rec) == 50  # one wait, then everything queued
+    assert time.monotonic() - start < 10 * GATE_HOLD_S
+    assert sum(1 for _ in iter_messages(tmp_path / 'never.mcap')) == 50

@@ -58,7 +58,7 @@ class BagRecorder:
 
     ``max_bag_size`` in bytes of message payload per split, ``max_bag_duration`` in seconds of
     log time per split, ``max_disk`` in bytes of payload in the directory (0 = no limit for
-    each). ``metadata``, ``chunk_size`` and ``compression`` are passed to every split's
+    each). ``metadata``, ``chunk_size``, ``compression`` and ``gate`` are passed to every split's
     :class:`McapRecorder`. Both are a ``session.Recorder`` (``add_topic``, ``write``,
     ``close``, ``failed``, ``notices``, ``stats``); this one also repeats ``latched`` messages
     in every split and reports deleted splits and a stop in ``notices``.
@@ -75,6 +75,7 @@ class BagRecorder:
         metadata: dict[str, dict[str, str]] | None = None,
         chunk_size: int = 1 << 20,
         compression: str = "zstd",
+        gate: threading.Event | None = None,
     ) -> None:
         if disk_policy not in DISK_POLICIES:
             raise ValueError(f"disk_policy must be one of {DISK_POLICIES}: {disk_policy!r}")
@@ -93,7 +94,7 @@ class BagRecorder:
         self._error_raised = False
         self._closed = False
         self._metadata = metadata or {}
-        self._options = {"chunk_size": chunk_size, "compression": compression}
+        self._options = {"chunk_size": chunk_size, "compression": compression, "gate": gate}
         self._topics: dict[str, TopicInfo] = {}
         self._latched: dict[str, bytes] = {}  # topic -> last latched message
         self._splits: list[_Split] = []  # not deleted, oldest first; the last one is open

@@ -2,7 +2,10 @@
 
 Threading: :meth:`McapRecorder.write` only queues the bytes; a background thread owns the
 ``mcap`` writer, so compression (zstd, ~10 ms for a 100 000-particle cloud) and disk I/O stay off
-the caller's tick. The queue holds at most ``MAX_QUEUED_BYTES``; past that, ``write`` waits.
+the caller's tick. The queue holds at most ``MAX_QUEUED_BYTES``; past that, ``write`` waits. A
+``gate`` (a ``threading.Event``) holds the thread while it is clear, up to ``GATE_HOLD_S``, before
+it writes what is queued: the node clears it while its engine advances, so that the copies and
+the compression do not take the two cores from the engine's threads.
 
 Kill safety: messages are grouped into compressed chunks. A chunk is closed when its uncompressed
 size reaches ``chunk_size`` bytes, and the file is then flushed to the operating system, so a
@@ -37,6 +40,7 @@ from .schemas import message_definition, type_hash
 __all__ = ["MAX_QUEUED_BYTES", "McapRecorder", "RecordingError", "qos_profile_yaml"]
 
 MAX_QUEUED_BYTES = 256 << 20
+GATE_HOLD_S = 0.05  # the longest the writer waits for its gate before it writes anyway
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,
@@ -81,7 +85,7 @@ class McapRecorder:
     ``metadata`` (name -> {key: value}) is written and flushed at once, so it survives a killed
     writer. ``compression`` is ``'zstd'``, ``'lz4'`` or ``'none'``; ``chunk_size`` in bytes.
     ``written`` counts the messages handed to the file (per topic, first and last log time) as
-    the writer thread writes them: final after :meth:`close`.
+    the writer thread writes them: final after :meth:`close`. ``gate``: the module docstring.
     """
 
     def __init__(
@@ -91,6 +95,7 @@ class McapRecorder:
         metadata: dict[str, dict[str, str]] | None = None,
         chunk_size: int = 1 << 20,
         compression: str = "zstd",
+        gate: threading.Event | None = None,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}: {compression!r}")
@@ -99,6 +104,7 @@ class McapRecorder:
         self.notices: list[dict[str, object]] = []  # a single file has none (Recorder protocol)
         self._error_raised = False
         self._closed = False
+        self._gate = gate
         self._channels: dict[str, tuple[int, str]] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
@@ -257,19 +263,31 @@ class McapRecorder:
 
     def _run(self) -> None:
         while (item := self._queue.get()) is not None:
-            op, nbytes = item
-            if self.error is None:
+            if self._gate is not None:
+                self._gate.wait(GATE_HOLD_S)
+            while item is not None:  # then everything queued, without waiting again
+                self._do(item)
                 try:
-                    op()
-                except Exception as exc:  # I/O errors mostly; anything else fails it too
-                    self._fail(exc)
-            self._bytes_out += nbytes
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+            else:
+                break  # closed while draining
         if self.error is None:
             try:
                 self._writer.finish()
                 self._file.close()
             except Exception as exc:
                 self._fail(exc)
+
+    def _do(self, item: tuple[Callable[[], None], int]) -> None:
+        op, nbytes = item
+        if self.error is None:
+            try:
+                op()
+            except Exception as exc:  # I/O errors mostly; anything else fails it too
+                self._fail(exc)
+        self._bytes_out += nbytes
 
     def _fail(self, exc: Exception) -> None:
         reason = getattr(exc, "strerror", None) or str(exc)

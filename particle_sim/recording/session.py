@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
@@ -94,16 +95,18 @@ def _metadata(params: Mapping[str, Any]) -> dict[str, dict[str, str]]:
                                         json.dumps(value) for name, value in params.items()}}
 
 
-def open_bag(params: Mapping[str, Any], compression: str) -> Recorder | None:
-    """The MCAP or bag recorder `record.mcap` / `record.bag` ask for, or None. Raises
-    ParameterError if both are set, RecordingError if it cannot be opened."""
+def open_bag(params: Mapping[str, Any], compression: str,
+             gate: threading.Event | None = None) -> Recorder | None:
+    """The MCAP or bag recorder `record.mcap` / `record.bag` ask for, or None (`gate`: its
+    writer thread's, `mcap_writer`). Raises ParameterError if both are set, RecordingError if it
+    cannot be opened."""
     mcap, bag = params['record.mcap'], params['record.bag']
     if mcap and bag:
         raise ParameterError('record.bag', 'record.mcap is set too: record one of them')
     if mcap:
         from .mcap_writer import McapRecorder
 
-        return McapRecorder(mcap, compression=compression, metadata=_metadata(params))
+        return McapRecorder(mcap, compression=compression, metadata=_metadata(params), gate=gate)
     if bag:
         from .bag_writer import BagRecorder
 
@@ -111,7 +114,7 @@ def open_bag(params: Mapping[str, Any], compression: str) -> Recorder | None:
                            max_bag_duration=params['record.max_bag_duration'],
                            max_disk=params['record.max_disk'],
                            disk_policy=params['record.disk_policy'], compression=compression,
-                           metadata=_metadata(params))
+                           metadata=_metadata(params), gate=gate)
     return None
 
 
@@ -122,14 +125,16 @@ class RecordingSession:
     chamber's; `clock_ns()`: log time of a recorded message (ns) and the clock of
     `record.cloud_rate`; `topics`: key -> topic name (None: those of RUN_TOPICS, registered
     here); `publish(key, data)`: sends CDR bytes (None: record only);
-    `warn(text)`, `info(text)`: log lines. `tally` counts `injected` and the events by type.
+    `warn(text)`, `info(text)`: log lines; `writer_gate`: the bag writer's (`mcap_writer`).
+    `tally` counts `injected` and the events by type.
     """
 
     def __init__(self, params: Mapping[str, Any], *, radius: float, length: float, kind: str,
                  clock_ns: Callable[[], int], topics: Mapping[str, str] | None = None,
                  publish: Callable[[str, bytes], None] | None = None,
                  compression: str = 'zstd', warn: Callable[[str], None] = print,
-                 info: Callable[[str], None] = print) -> None:
+                 info: Callable[[str], None] = print,
+                 writer_gate: threading.Event | None = None) -> None:
         self.params = params
         self.frame_id = params['frame_id']
         self.topics = dict(topics) if topics is not None else {
@@ -141,7 +146,7 @@ class RecordingSession:
         self._publish = publish
         self._warn, self._info = warn, info
         self._thinner = FrameThinner()
-        self.bag = open_bag(params, compression)
+        self.bag = open_bag(params, compression, writer_gate)
         # splits the disk budget deleted, as announced on ~/events (the writer thread deletes
         # them; /diagnostics counts what the events have said, so the two agree)
         self._deleted_reported = 0

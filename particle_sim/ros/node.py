@@ -110,12 +110,14 @@ class ParticleSimNode(Node):
                                                     profile)
                       for key, (msg_type, topic, callback, profile) in SUBSCRIBED.items()}
         self._tf_static = self._tf_static_message(params['parent_frame'])
+        self.pacer = TickPacer(self.sim)
         self.session = RecordingSession(
             params, radius=sc.radius, length=sc.length, kind=sc.kind, clock_ns=time.time_ns,
             topics={key: pub.topic_name for key, pub in self._pubs.items()}
             | {key: sub.topic_name for key, sub in self._subs.items()},
             publish=self._publish, compression=MCAP_COMPRESSION,
-            warn=self.get_logger().warning, info=self.get_logger().info)
+            warn=self.get_logger().warning, info=self.get_logger().info,
+            writer_gate=self.pacer.engine_idle)
         for key, (msg_type, _, profile) in PUBLISHED.items():
             self.session.add_topic(self._pubs[key].topic_name, _type_name(msg_type),
                                    qos.qos_yaml(profile))
@@ -123,7 +125,6 @@ class ParticleSimNode(Node):
             self.session.add_topic(self._subs[key].topic_name, _type_name(msg_type),
                                    qos.qos_yaml(profile))
         self.intake = RequestIntake(self.sim, self.session, self.get_logger().warning)
-        self.pacer = TickPacer(self.sim)
         self.board = MarkerBoard(sc.radius, self.frame_id, params['trail_length'])
         self._markers_due, self._diagnostics_due = FrameThinner(), FrameThinner()
 

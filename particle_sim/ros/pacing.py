@@ -5,7 +5,9 @@ RTF_WINDOW s).
 The engine advances on its own thread, between ticks: a tick collects the advance the last one
 began (`collect`), applies requests and publishes the state, and then begins the next advance
 (`begin`), which runs while the node waits for its next period (the tracer's kernel releases the
-GIL, so the node's callbacks and the recording's writer thread run beside it). The engine's
+GIL, so the node's callbacks run beside it). `engine_idle` is clear while an advance runs: the
+recording's writer thread waits for it (`recording.mcap_writer`, its gate), so that the copies
+and the compression of the tick's messages do not take the two cores from the engine. The engine's
 budget is what the rest of the tick leaves of TICK_BUDGET of the period: TICK_BUDGET less the
 median of the last PACING_WINDOW ticks' own work (tick time less the wait for the engine), at
 least MIN_ENGINE_BUDGET.
@@ -28,6 +30,7 @@ allows. (Powers of two, so a re-simulation recovers the exact step from the reco
 from __future__ import annotations
 
 import statistics
+import threading
 import time
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -74,6 +77,8 @@ class TickPacer:
         self._waited = 0.0  # s this tick waited for the engine
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='particle_sim-engine')
         self._in_flight: Future[EventBatch] | None = None
+        self.engine_idle = threading.Event()  # clear while an advance runs (module docstring)
+        self.engine_idle.set()
 
     @property
     def rate(self) -> float:
@@ -97,7 +102,18 @@ class TickPacer:
         Nothing may touch the simulation until `collect` has returned."""
         if self._in_flight is not None:
             raise RuntimeError('an advance is already in flight')
-        self._in_flight = self._thread.submit(self.advance)
+        self.engine_idle.clear()
+        try:
+            self._in_flight = self._thread.submit(self._advance_then_idle)
+        except RuntimeError:  # the engine thread was shut down
+            self.engine_idle.set()
+            raise
+
+    def _advance_then_idle(self) -> EventBatch:
+        try:
+            return self.advance()
+        finally:
+            self.engine_idle.set()
 
     def collect(self) -> EventBatch | None:
         """Wait for the advance in flight, if any: its events (None when there was none). An
