@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import literal_unroll, njit
 
 from .stepper import MEMO_SIZE
 
@@ -106,12 +106,9 @@ class ParticleSet:
         """Drop the live particles where the boolean mask `gone` (length n) is true; the rest
         keep their order. In place: a node removes a few of its particles most ticks, and a
         copy of every array (472 bytes a particle of them the tracer's memory) cost ~2 ms a tick
-        at 20 000."""
-        n = self.n
-        m = _compact(self.state.T, gone, n)
-        for name in self._PER_PARTICLE:
-            _compact(getattr(self, name), gone, n)
-        self.n = m
+        at 20 000. One call for every array (`state` by its rows, each a contiguous stream)."""
+        rows = (*self.state, *(getattr(self, name) for name in self._PER_PARTICLE))
+        self.n = _compact(rows, gone, self.n)
 
     def forget_steps(self) -> None:
         """Every live particle starts its next advance afresh from `state` (after a change of
@@ -133,9 +130,18 @@ class ParticleSet:
 
 
 @njit(cache=True)
-def _compact(arr, gone, n):
-    """Move the rows of arr[:n] where `gone` is false to the front, in order, in place; their
-    count."""
+def _compact(arrays, gone, n):
+    """Move the rows [:n] of each of `arrays` (a tuple; rows along the first axis) where `gone`
+    is false to the front, in order, in place; their count."""
+    m = n
+    for arr in literal_unroll(arrays):
+        m = _compact_one(arr, gone, n)
+    return m
+
+
+@njit(cache=True)
+def _compact_one(arr, gone, n):
+    """`_compact` of one array."""
     m = 0
     for j in range(n):
         if not gone[j]:
