@@ -6,14 +6,17 @@ objects, and the CPU of the main and MCAP writer threads is read from /proc (Lin
 The engine is paused by default (the tick then does everything but advance); `--run` advances
 it, and `--division K` fixes the pacer's step division so that runs compare equal engine work.
 `--subscriber` starts a process subscribing to the cloud and the markers (publishing to a
-subscriber costs the publisher a copy). Times are wall time inside the tick (ms per tick,
+subscriber costs the publisher a copy). `--trace` prints every tick from the release (the pacer's
+step division, the engine's ms, its steps per particle) and the medians of the engine's ms over
+ticks 30-90 and 90-: with the pacer free it also gives node_live's verdict in-process, the
+achieved real-time factor over the last 60 ticks. Times are wall time inside the tick (ms per tick,
 averaged over all ticks, so a 10 Hz part counts a third; `session.frame` includes the cloud's
 bytes, its publishing and recording), but for the engine's advance, which the node runs between
 ticks on its engine thread (`ros.pacing`; the tick waits for it only when it is late); on a
 shared machine report the load.
 
     .venv/bin/python bench/tick_parts.py [--n 20000] [--ticks 150] [--run] [--division K]
-        [--subscriber] [--json]
+        [--subscriber] [--trace] [--json]
 """
 
 from __future__ import annotations
@@ -131,8 +134,18 @@ def measure(args) -> dict:
         node.sim.inject(parse_request(MIX % args.n, node.sim.request_defaults()))
         timer = instrument(node, session_module)
         period = 1.0 / node.pacer.rate
-        for _ in range(WARM_TICKS):
+        trace = []
+
+        def traced_tick():
+            live = node.sim.particles.n
             node._on_tick()
+            pacer = node.pacer
+            trace.append((pacer.division, pacer.engine_ms[-1] if pacer.engine_ms else 0.0,
+                          pacer.steps[-1][0] / live if pacer.steps and live else 0.0,
+                          node.sim.t))
+
+        for _ in range(WARM_TICKS):
+            traced_tick()
         timer.clear()
         writer = node.session.bag._worker.native_id
         main = threading.get_native_id()
@@ -141,7 +154,7 @@ def measure(args) -> dict:
         due = start
         for _ in range(args.ticks):
             begin = time.perf_counter()
-            node._on_tick()
+            traced_tick()
             ticks.append(time.perf_counter() - begin)
             due += period
             time.sleep(max(0.0, due - time.perf_counter()))
@@ -165,7 +178,21 @@ def measure(args) -> dict:
             'tick_ms_mean': float(tick_ms.mean()),
             'main_thread_cpu_ms_per_tick': (cpu1[0] - cpu0[0]) * per_tick,
             'writer_thread_cpu_ms_per_tick': (cpu1[1] - cpu0[1]) * per_tick,
-            'wall_s': wall, 'mcap_mb': mcap.stat().st_size / 1e6}
+            'wall_s': wall, 'mcap_mb': mcap.stat().st_size / 1e6,
+            'rate': node.pacer.rate, 'trace': trace if args.trace else None}
+
+
+def print_trace(trace, rate: float) -> None:
+    """Each tick (step division, engine ms, steps per particle), the engine's medians over
+    ticks 30-90 and 90-, and the achieved real-time factor over the last 2 s."""
+    for k, (division, engine, steps, _) in enumerate(trace):
+        print(f'  tick {k:3d}: 2^{division}, engine {engine:6.1f} ms, {steps:5.2f} steps each')
+    engine = np.array([row[1] for row in trace])
+    print(f'  engine ms, medians: ticks 30-90 {np.median(engine[30:90]):.1f}, 90- '
+          f'{np.median(engine[90:]):.1f}')
+    last = trace[-int(2 * rate):]
+    achieved = (last[-1][3] - last[0][3]) / ((len(last) - 1) / rate)
+    print(f'  achieved real-time factor over the last {len(last)} ticks: {achieved:.4f}')
 
 
 def main() -> None:
@@ -175,6 +202,7 @@ def main() -> None:
     parser.add_argument('--run', action='store_true', help='advance the engine')
     parser.add_argument('--division', type=int, help="fix the pacer's step division")
     parser.add_argument('--subscriber', action='store_true')
+    parser.add_argument('--trace', action='store_true', help='every tick from the release')
     parser.add_argument('--json', action='store_true')
     args = parser.parse_args()
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -188,6 +216,8 @@ def main() -> None:
           f"{result['subscriber']}, load {result['load_average']:.2f}")
     for label, ms in result['parts_ms_per_tick'].items():
         print(f"  {label:52s} {ms:6.2f} ms/tick ({result['calls'][label]} calls)")
+    if result['trace']:
+        print_trace(result['trace'], result['rate'])
     print(f"  tick p50 {result['tick_ms_p50']:.2f} ms, mean {result['tick_ms_mean']:.2f} ms; "
           f"CPU per tick: main thread {result['main_thread_cpu_ms_per_tick']:.2f} ms, MCAP "
           f"writer thread {result['writer_thread_cpu_ms_per_tick']:.2f} ms")
