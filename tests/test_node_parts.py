@@ -199,11 +199,12 @@ class CostlyEngine:
     """A stand-in engine on a fake clock: each of its `live` particles takes dt / `natural_step`
     steps an advance of dt (the tracer runs past the advance's end rather than cutting a step
     there), and the advance takes `cost(steps)` s of wall time; the rest of each tick takes
-    `rest` s."""
+    `rest` s. With `serial` > 0 the advance takes that much more, outside its kernel (which it
+    reports in `kernel_seconds`, as `Simulation.advance` does)."""
 
     def __init__(self, monkeypatch, live: int, natural_step: float, cost,
-                 rest: float = 1e-3) -> None:
-        self.now, self.rest = 0.0, rest
+                 rest: float = 1e-3, serial: float = 0.0) -> None:
+        self.now, self.rest, self.serial = 0.0, rest, serial
         monkeypatch.setattr('particle_sim.ros.pacing.time.perf_counter', lambda: self.now)
         self.sim = Simulation(scenario({'real_time_factor': 0.01, 'publish_rate': 30.0}))
         self.sim.particles.n = live
@@ -213,7 +214,10 @@ class CostlyEngine:
 
     def _advance(self, dt: float) -> EventBatch:
         steps = round(self.sim.particles.n * dt / self.natural_step)
-        self.now += self.cost(steps)
+        kernel = self.cost(steps)
+        self.now += kernel + self.serial
+        if self.serial:
+            self.sim.kernel_seconds = kernel
         self.sim.accepted_steps += steps
         self.sim.t += dt
         return EventBatch.empty(0.1, 0.5)
@@ -251,6 +255,20 @@ def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits
     assert figures['engine_ms_p99'] == pytest.approx(42.3)  # the advances before dividing
     cost.update(step=0.3e-6, advance=2.5e-3)  # the machine got faster: 14.5 ms fits again
     assert engine.ticks(20)[-1] == 0
+
+
+def test_pacer_predicts_twice_the_step_from_the_kernel_alone(monkeypatch) -> None:
+    """The advance's work outside the tracer kernel (6 ms: the removal, the events) does not
+    double with the step: at 2^1 (17.7 ms, 11.7 of them the kernel) twice the step is predicted
+    at 6 + 11.7 (2 + 0.4) / (1 + 0.4) = 26.1 ms, within the 27.3 ms budget (the whole advance
+    doubled would be 30.3 ms), and it fits: 26.7 ms at 2^0, where the step then stays."""
+    nominal = 0.01 / 30
+    engine = CostlyEngine(monkeypatch, 10_000, nominal / 2,
+                          lambda steps: 0.9e-6 * steps + 2.7e-3, serial=6e-3)
+    engine.pacer.division = 1
+    seen = engine.ticks(30)
+    assert seen[:4] == [1] * 4 and seen[-20:] == [0] * 20
+    assert engine.pacer.figures()['engine_ms_p50'] == pytest.approx(26.7)
 
 
 def test_pacer_gives_the_engine_what_the_rest_of_the_tick_leaves(monkeypatch) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -107,6 +108,7 @@ class Simulation:
         self._rng = np.random.default_rng(self.seed)
         self.accepted_steps = 0  # tracer steps of every particle so far
         self.rejected_steps = 0
+        self.kernel_seconds = 0.0  # wall time of the last advance's tracer kernel
         self._configure()
         self.hot_spots = HotSpotMap.for_scenario(sc)
         self._work = AdvanceArrays()
@@ -188,9 +190,11 @@ class Simulation:
     def advance(self, dt: float) -> EventBatch:
         """Advance every live particle by dt (s); remove those that hit a boundary and stay
         (or exit), and return their events with every rebound's, in time order.
-        `accepted_steps` and `rejected_steps` grow by the steps this took."""
+        `accepted_steps` and `rejected_steps` grow by the steps this took; `kernel_seconds` is
+        the wall time of its tracer kernel (the rest: the removal, the events, the maps)."""
         ps = self.particles
         n = ps.n
+        self.kernel_seconds = 0.0
         w = self._work.arrays(n, BOUNCE_SLOTS)
         status, event_t, event_state, outcome, guard = (
             w['status'], w['event_t'], w['event_state'], w['outcome'], w['guard'])
@@ -202,12 +206,14 @@ class Simulation:
                                                    w['bounce_data'])
             while True:  # a particle whose rebound record filled up goes on in another pass
                 with KERNEL_LOCK, numba.parallel_chunksize(ADVANCE_CHUNK):
+                    start = time.perf_counter()
                     stepper.advance_kernel(
                         self._kind, self._prm, self._tab, self._g, self._c, self._walls,
                         ps.state, ps.memo, ps.lead, ps.diameter, ps.density, ps.step, ps.error,
                         ps.steps, ps.rejected, ps.rebounds, n, float(dt), t_start, status,
                         event_t, event_state, outcome, guard, t_reached, bounce_count, bounce_t,
                         bounce_data)
+                    self.kernel_seconds += time.perf_counter() - start
                 if bounce_count.any():  # the mask alone takes 0.4-0.8 ms at 20 000
                     recorded = (np.arange(BOUNCE_SLOTS) < bounce_count[:, None]) & \
                         (t_start < dt)[:, None]  # (n, slots): this pass's rebounds

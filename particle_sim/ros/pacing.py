@@ -21,10 +21,13 @@ is predicted to fit in the budget. The tracer keeps each particle's own steps wh
 (it runs past a tick's end and publishes its dense output, `engine.stepper`), so twice the step
 takes twice the steps, and an advance costs each particle about OUTPUT_STEPS steps' worth
 whatever its steps (that output): a particle taking s steps a tick costs s + q now and 2 s + q at
-twice the step, and the prediction is the median times (2 s + q) / (s + q). q is set below the
-measured cost, so the prediction errs high and the step does not flap. The tick stays bounded and
-the achieved real-time factor in /diagnostics falls instead, and rises again as soon as the work
-allows. (Powers of two, so a re-simulation recovers the exact step from the recorded stamps.)
+twice the step, and the prediction is the median of the advances' tracer kernels times
+(2 s + q) / (s + q), plus the median of the rest of each advance (the removal of the particles
+that left, the events: the same whatever the step; `Simulation.kernel_seconds`). q is set below
+the measured cost, so the prediction errs high and the step does not flap. The tick stays
+bounded and the achieved real-time factor in /diagnostics falls instead, and rises again as soon
+as the work allows. (Powers of two, so a re-simulation recovers the exact step from the recorded
+stamps.)
 """
 
 from __future__ import annotations
@@ -73,6 +76,7 @@ class TickPacer:
         self._progress: deque[tuple[float, float]] = deque()  # (wall s, simulation s)
         self._last_start = 0.0
         self._used: deque[float] = deque(maxlen=PACING_WINDOW)  # fractions of the period
+        self._kernel: deque[float] = deque(maxlen=PACING_WINDOW)  # of which the tracer kernel
         self._rest: deque[float] = deque(maxlen=PACING_WINDOW)  # the ticks' own work, as fractions
         self._waited = 0.0  # s this tick waited for the engine
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='particle_sim-engine')
@@ -146,15 +150,18 @@ class TickPacer:
         elapsed = time.perf_counter() - start
         self.engine_ms.append(1e3 * elapsed)
         used = elapsed * self.rate  # fraction of the period
+        # an engine that does not time its kernel (a stand-in): all of it scales with the steps
+        kernel = sim.kernel_seconds if 0.0 < sim.kernel_seconds <= elapsed else elapsed
         taken = sim.accepted_steps + sim.rejected_steps - sum(before)
-        self._pace(used, taken / live if live else 0.0)
+        self._pace(used, kernel * self.rate, taken / live if live else 0.0)
         self.steps.append((sim.accepted_steps - before[0], sim.rejected_steps - before[1]))
         return batch
 
-    def _pace(self, used: float, per_particle: float) -> None:
-        """Divide or restore the step from this advance's share of the period and its steps
-        per particle (module docstring)."""
+    def _pace(self, used: float, kernel: float, per_particle: float) -> None:
+        """Divide or restore the step from this advance's share of the period, its kernel's
+        share, and its steps per particle (module docstring)."""
         self._used.append(used)
+        self._kernel.append(kernel)
         if len(self._used) < PACING_WINDOW:
             return
         typical, budget = statistics.median(self._used), self.engine_budget()
@@ -162,10 +169,17 @@ class TickPacer:
                 and per_particle > MIN_STEPS_TO_DIVIDE):
             self.division += 1
             self._used.clear()
-        elif (self.division > 0 and typical * (2.0 * per_particle + OUTPUT_STEPS)
-              <= budget * (per_particle + OUTPUT_STEPS)):
+            self._kernel.clear()
+            return
+        if self.division == 0:
+            return
+        kernel = statistics.median(self._kernel)
+        rest = statistics.median(u - k for u, k in zip(self._used, self._kernel, strict=True))
+        doubled = kernel * (2.0 * per_particle + OUTPUT_STEPS) / (per_particle + OUTPUT_STEPS)
+        if rest + doubled <= budget:
             self.division -= 1
             self._used.clear()
+            self._kernel.clear()
 
     def end(self, wall: float) -> None:
         """A tick ends at `wall` (monotonic s): its time and the progress of simulated time."""
