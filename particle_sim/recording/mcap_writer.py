@@ -281,6 +281,7 @@ class McapRecorder:
                 self._fail(exc)
 
     def _do(self, item: tuple[Callable[[], None], int]) -> None:
+        """Run one queued writer operation (none once failed) and count its bytes out."""
         op, nbytes = item
         if self.error is None:
             try:
