@@ -285,7 +285,7 @@ def test_pacer_gives_the_engine_what_the_rest_of_the_tick_leaves(monkeypatch) ->
 
 def test_pacer_runs_the_advance_on_its_thread_and_raises_its_error_in_collect() -> None:
     """The advance runs on the engine thread, `engine_idle` clear meanwhile (also when it
-    fails); its error is raised in collect()."""
+    fails) and through a tick; its error is raised in collect()."""
     sim = Simulation(scenario({'real_time_factor': 0.01, 'publish_rate': 30.0}))
     sim.add_particles(np.array([[0.05, 0.0, 0.2]]), None, 25e-6, 300.0)
     pacer = TickPacer(sim)
@@ -312,6 +312,10 @@ def test_pacer_runs_the_advance_on_its_thread_and_raises_its_error_in_collect() 
     with pytest.raises(ZeroDivisionError):
         pacer.collect()
     assert pacer.collect() is None  # the failed advance is not in flight any more
+    assert pacer.engine_idle.is_set()
+    pacer.start()  # a tick holds the writer too, until its advance is done or none follows
+    assert not pacer.engine_idle.is_set()
+    pacer.idle()
     assert pacer.engine_idle.is_set()
     pacer.close()
 

@@ -4,8 +4,8 @@ Threading: :meth:`McapRecorder.write` only queues the bytes; a background thread
 ``mcap`` writer, so compression (zstd, ~10 ms for a 100 000-particle cloud) and disk I/O stay off
 the caller's tick. The queue holds at most ``MAX_QUEUED_BYTES``; past that, ``write`` waits. A
 ``gate`` (a ``threading.Event``) holds the thread while it is clear, up to ``GATE_HOLD_S``, before
-it writes what is queued: the node clears it while its engine advances, so that the copies and
-the compression do not take the two cores from the engine's threads.
+it writes what is queued: the node clears it through its tick and its engine's advance, so that
+the copies and the compression take neither the engine's two cores nor the tick's GIL.
 
 Kill safety: messages are grouped into compressed chunks. A chunk is closed when its uncompressed
 size reaches ``chunk_size`` bytes, and the file is then flushed to the operating system, so a

@@ -227,6 +227,8 @@ class ParticleSimNode(Node):
         self.pacer.end(wall)
         if not self.paused:
             self.pacer.begin()
+        else:
+            self.pacer.idle()
 
     # -- inputs ---------------------------------------------------------------------------------
 

@@ -5,9 +5,11 @@ RTF_WINDOW s).
 The engine advances on its own thread, between ticks: a tick collects the advance the last one
 began (`collect`), applies requests and publishes the state, and then begins the next advance
 (`begin`), which runs while the node waits for its next period (the tracer's kernel releases the
-GIL, so the node's callbacks run beside it). `engine_idle` is clear while an advance runs: the
-recording's writer thread waits for it (`recording.mcap_writer`, its gate), so that the copies
-and the compression of the tick's messages do not take the two cores from the engine. The engine's
+GIL, so the node's callbacks run beside it). `engine_idle` is clear from a tick's start until
+the advance it begins is done (or `idle`, when none follows): the recording's writer thread waits
+for it (`recording.mcap_writer`, its gate), so that the copies and the compression of the tick's
+messages take neither the engine's two cores nor the GIL from the tick; they run between the
+advance's end and the next tick. The engine's
 budget is what the rest of the tick leaves of TICK_BUDGET of the period: TICK_BUDGET less the
 median of the last PACING_WINDOW ticks' own work (tick time less the wait for the engine), at
 least MIN_ENGINE_BUDGET.
@@ -81,7 +83,7 @@ class TickPacer:
         self._waited = 0.0  # s this tick waited for the engine
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix='particle_sim-engine')
         self._in_flight: Future[EventBatch] | None = None
-        self.engine_idle = threading.Event()  # clear while an advance runs (module docstring)
+        self.engine_idle = threading.Event()  # clear through a tick and its advance (docstring)
         self.engine_idle.set()
 
     @property
@@ -89,7 +91,8 @@ class TickPacer:
         return self.sim.scenario['publish_rate']
 
     def start(self) -> None:
-        """A tick begins."""
+        """A tick begins (the recording's writer waits from now: module docstring)."""
+        self.engine_idle.clear()
         now = time.perf_counter()
         if self._last_start:
             self.interval_ms.append(1e3 * (now - self._last_start))
@@ -112,6 +115,10 @@ class TickPacer:
         except RuntimeError:  # the engine thread was shut down
             self.engine_idle.set()
             raise
+
+    def idle(self) -> None:
+        """No advance follows this tick (paused): the recording's writer may write now."""
+        self.engine_idle.set()
 
     def _advance_then_idle(self) -> EventBatch:
         try:
