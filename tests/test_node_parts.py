@@ -199,8 +199,8 @@ class CostlyEngine:
     """A stand-in engine on a fake clock: each of its `live` particles takes dt / `natural_step`
     steps an advance of dt (the tracer runs past the advance's end rather than cutting a step
     there), and the advance takes `cost(steps)` s of wall time; the rest of each tick takes
-    `rest` s. With `serial` > 0 the advance takes that much more, outside its kernel (which it
-    reports in `kernel_seconds`, as `Simulation.advance` does)."""
+    `rest` s, and `serial` s more outside its kernel (whose time it reports in
+    `kernel_seconds`, as `Simulation.advance` does)."""
 
     def __init__(self, monkeypatch, live: int, natural_step: float, cost,
                  rest: float = 1e-3, serial: float = 0.0) -> None:
@@ -216,8 +216,7 @@ class CostlyEngine:
         steps = round(self.sim.particles.n * dt / self.natural_step)
         kernel = self.cost(steps)
         self.now += kernel + self.serial
-        if self.serial:
-            self.sim.kernel_seconds = kernel
+        self.sim.kernel_seconds = kernel
         self.sim.accepted_steps += steps
         self.sim.t += dt
         return EventBatch.empty(0.1, 0.5)

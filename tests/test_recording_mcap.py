@@ -406,39 +406,55 @@ def test_api_edges_and_threads(tmp_path: Path) -> None:
     assert texts == sorted(f"{k} {i}" for k in range(4) for i in range(200))
 
 
-def test_the_writer_waits_for_its_gate_and_not_forever(tmp_path: Path) -> None:
+def test_the_writer_waits_for_its_gate_and_not_forever(tmp_path: Path, monkeypatch) -> None:
     """A clear gate holds what is queued (the node clears it while its engine advances); set,
-    the queue is written at once; never set, it is written after GATE_HOLD_S, and close() does
-    not hang."""
+    the queue is written at once; a wait that times out (GATE_HOLD_S) lets everything queued
+    through after one wait, and close() does not hang."""
     import threading
     import time
 
-    from particle_sim.recording.mcap_writer import GATE_HOLD_S
+    from particle_sim.recording import mcap_writer
 
     def written(rec: McapRecorder) -> int:
         return rec.written.message_count
 
+    def until(predicate) -> None:
+        deadline = time.monotonic() + 30.0
+        while not predicate() and time.monotonic() < deadline:
+            time.sleep(0.001)
+
+    monkeypatch.setattr(mcap_writer, 'GATE_HOLD_S', 60.0)  # held until set, on any machine
     gate = threading.Event()
     data = serialize_message(String(data='x'))
     with McapRecorder(tmp_path / 'held.mcap', gate=gate) as rec:
         rec.add_topic('/t', 'std_msgs/msg/String')
         rec.write('/t', data, 1)
-        time.sleep(0.3 * GATE_HOLD_S)
+        time.sleep(0.05)
         assert written(rec) == 0
         rec.write('/t', data, 2)
         gate.set()
-        deadline = time.monotonic() + 5.0
-        while written(rec) < 2 and time.monotonic() < deadline:
-            time.sleep(0.001)
+        until(lambda: written(rec) == 2)
         assert written(rec) == 2
-    gate.clear()
-    start = time.monotonic()
-    with McapRecorder(tmp_path / 'never.mcap', gate=gate) as rec:
+
+    class TimingOut:
+        """A gate whose wait returns as on a timeout once the test lets it."""
+
+        def __init__(self) -> None:
+            self.waits, self.release = 0, threading.Event()
+
+        def wait(self, timeout: float) -> bool:
+            self.waits += 1
+            self.release.wait()
+            return False
+
+    never = TimingOut()
+    with McapRecorder(tmp_path / 'never.mcap', gate=never) as rec:
         rec.add_topic('/t', 'std_msgs/msg/String')
         for k in range(50):
             rec.write('/t', data, k + 1)
-        while written(rec) < 50 and time.monotonic() - start < 5.0:
-            time.sleep(0.001)
-        assert written(rec) == 50  # one wait, then everything queued
-    assert time.monotonic() - start < 10 * GATE_HOLD_S
+        until(lambda: never.waits == 1)  # the writer holds the first message at its gate
+        never.release.set()
+        until(lambda: written(rec) == 50)
+        assert written(rec) == 50
+    assert never.waits == 1  # one wait, then everything queued
     assert sum(1 for _ in iter_messages(tmp_path / 'never.mcap')) == 50

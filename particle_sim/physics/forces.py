@@ -94,6 +94,7 @@ def particle_coefficients(diameter, density, c):
 
 # Re^0.687 as (Re^2)^0.3435 (`powers`): five drag rates a tracer step.
 SN_POWER = '0.3435'
+_SN_A = float(SN_POWER)
 _SN_SCALE, _SN_MANTISSA, _SN_INVERSE, _SN_SERIES = power_tables(SN_POWER)
 
 
@@ -102,7 +103,7 @@ def drag_factor(re2, schiller):
     """f = C_D Re / 24 from Re^2: 1 (Stokes) or 1 + 0.15 Re^0.687 (Schiller-Naumann, eq. 2.23),
     the power from tables (`physics.powers`: no square root of the slip speed, no exp or log)."""
     if schiller > 0.0 and re2 > 0.0:
-        return 1.0 + 0.15 * table_power(re2, 0.3435, _SN_SCALE, _SN_MANTISSA, _SN_INVERSE,
+        return 1.0 + 0.15 * table_power(re2, _SN_A, _SN_SCALE, _SN_MANTISSA, _SN_INVERSE,
                                         _SN_SERIES)
     return 1.0
 

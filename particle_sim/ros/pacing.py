@@ -110,11 +110,7 @@ class TickPacer:
         if self._in_flight is not None:
             raise RuntimeError('an advance is already in flight')
         self.engine_idle.clear()
-        try:
-            self._in_flight = self._thread.submit(self._advance_then_idle)
-        except RuntimeError:  # the engine thread was shut down
-            self.engine_idle.set()
-            raise
+        self._in_flight = self._thread.submit(self._advance_then_idle)
 
     def idle(self) -> None:
         """No advance follows this tick (paused): the recording's writer may write now."""
@@ -157,10 +153,8 @@ class TickPacer:
         elapsed = time.perf_counter() - start
         self.engine_ms.append(1e3 * elapsed)
         used = elapsed * self.rate  # fraction of the period
-        # an engine that does not time its kernel (a stand-in): all of it scales with the steps
-        kernel = sim.kernel_seconds if 0.0 < sim.kernel_seconds <= elapsed else elapsed
         taken = sim.accepted_steps + sim.rejected_steps - sum(before)
-        self._pace(used, kernel * self.rate, taken / live if live else 0.0)
+        self._pace(used, sim.kernel_seconds * self.rate, taken / live if live else 0.0)
         self.steps.append((sim.accepted_steps - before[0], sim.rejected_steps - before[1]))
         return batch
 
