@@ -44,6 +44,7 @@ def trial(b: Bench, clear, n: int, size: str, window: float) -> dict[str, float]
     return {'n': n, 'live_at_end': int(d['live_particles']),
             'rtf_achieved': float(d['real_time_factor_achieved']),
             'tick_ms_p50': float(d['tick_ms_p50']), 'tick_ms_p99': float(d['tick_ms_p99']),
+            'tick_interval_ms_p99': float(d['tick_interval_ms_p99']),
             'steps_per_tick': float(d['steps_per_tick']),
             'engine_ms_p50': float(d['engine_ms_p50']),
             'engine_budget_ms': float(d['engine_budget_ms']),
@@ -98,7 +99,8 @@ def main() -> None:
         return
     for r in trials:
         print(f"N {r['n']:6d}: achieved RTF {r['rtf_achieved']:.4f}, tick p50 "
-              f"{r['tick_ms_p50']:.1f} ms, p99 {r['tick_ms_p99']:.1f} ms, "
+              f"{r['tick_ms_p50']:.1f} ms, p99 {r['tick_ms_p99']:.1f} ms, interval p99 "
+              f"{r['tick_interval_ms_p99']:.1f} ms, "
               f"{r['steps_per_tick']:.0f} steps/tick, engine p50 {r['engine_ms_p50']:.1f} ms "
               f"(budget {r['engine_budget_ms']:.1f}), step / 2^{r['step_division']}, "
               f"{r['live_at_end']} live at the end "

@@ -93,3 +93,42 @@ def test_a_state_written_from_outside_or_a_change_of_physics_starts_afresh():
     assert (sim.particles.lead[:sim.particles.n] < 0.0).all()
     sim.advance(1e-3)
     assert sim.particles.n == 1 and sim.particles.lead[0] >= 0.0
+
+
+def test_the_memory_follows_the_particles_that_stay_when_others_are_removed():
+    """Each particle's memory (its remembered step, what its next step starts from) moves with
+    it when others are removed: the particles that stay, among others removed between
+    advances, and one added after the removal, take the same steps to the same states, bit for
+    bit, as the same particles traced without the others."""
+    def particles(sim, sizes, dr):
+        a = sim.scenario.radius
+        pos = np.array([[(0.1 + dr) * a, 0.0, 0.001 * a] for _ in sizes])
+        pos[:, 0] += np.arange(len(sizes)) * 0.05 * a
+        return pos, sim.gas_velocity(pos), np.array(sizes)
+
+    sizes = (1e-6, 5e-6, 25e-6, 50e-6)
+    alone = Simulation(scenario(case_params('bv', 'all')))
+    crowd = Simulation(scenario(case_params('bv', 'all')))
+    density = alone.scenario.particle_density(100.0)
+    kept, kept_v, kept_d = particles(alone, sizes, 0.0)
+    others, others_v, others_d = particles(crowd, sizes, 0.02)
+    alone.add_particles(kept, kept_v, kept_d, density)
+    for k in range(len(sizes)):  # the others between them
+        crowd.add_particles(kept[k:k + 1], kept_v[k:k + 1], kept_d[k:k + 1], density)
+        crowd.add_particles(others[k:k + 1], others_v[k:k + 1], others_d[k:k + 1], density)
+    stays = np.arange(2 * len(sizes)) % 2 == 0
+    late = particles(alone, (10e-6,), 0.3)
+    for sim in (alone, crowd):
+        for _ in range(5):
+            sim.advance(3.7e-5)
+    assert (crowd.particles.lead[:crowd.particles.n] > 0.0).any()  # memories in use
+    crowd.particles.remove(~stays)
+    for sim in (alone, crowd):
+        sim.add_particles(*late, density)
+        for _ in range(20):
+            sim.advance(3.7e-5)
+    a_ps, c_ps = alone.particles, crowd.particles
+    assert a_ps.n == c_ps.n == len(sizes) + 1
+    np.testing.assert_array_equal(c_ps.steps[:c_ps.n], a_ps.steps[:a_ps.n])
+    np.testing.assert_array_equal(c_ps.state[:, :c_ps.n], a_ps.state[:, :a_ps.n])
+    np.testing.assert_array_equal(c_ps.memo[:c_ps.n], a_ps.memo[:a_ps.n])
