@@ -1,8 +1,14 @@
 """Numerical guards of the engine: particles on the axis and at the wall, steps far too large for
 a particle, and non-finite states, which remove that one particle with an `invalid` event and
-leave the rest of the set untouched (bit for bit)."""
+leave the rest of the set untouched (bit for bit); the particle set's removal and labels; and
+the tracer's kernel allocating nothing per particle."""
 
 from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -204,3 +210,45 @@ def test_removal_keeps_the_others_whole_and_in_order():
     np.testing.assert_array_equal(ps.state[:, :ps.n], state[:, ~gone])
     ps.remove(np.ones(ps.n, bool))
     assert ps.n == 0
+
+
+NRT_PROBE = """
+import json, sys
+import numpy as np
+from numba.core.runtime import rtsys
+from particle_sim.engine.simulation import Simulation
+from particle_sim.physics.parameters import scenario
+from particle_sim.physics.params_file import read_params_file
+counts = {}
+for n in (100, 1000):
+    sim = Simulation(scenario(read_params_file(sys.argv[1])), seed=1)
+    a, length = sim.scenario.radius, sim.scenario.length
+    rng = np.random.default_rng(n)
+    r, theta, z = a * rng.uniform(0.1, 0.9, n), rng.uniform(0, 6.3, n), rng.uniform(0.1, 0.9, n)
+    pos = np.column_stack([r * np.cos(theta), r * np.sin(theta), z * length])
+    sim.add_particles(pos, None, np.geomspace(1e-6, 5e-5, n), 1000.0)
+    sim.advance(1e-4)
+    before = rtsys.get_allocation_stats()
+    for _ in range(3):
+        sim.advance(1e-4)
+    after = rtsys.get_allocation_stats()
+    counts[n] = [after.alloc - before.alloc, after.free - before.free]
+print(json.dumps(counts))
+"""
+
+
+@pytest.mark.parametrize('params_file', CHAMBERS)
+def test_the_tracer_allocates_nothing_per_particle(params_file):
+    """numba's runtime allocations in an advance (its parallel loop's own) do not grow with the
+    particles, and each is freed: the tracer keeps its per-particle work in registers and
+    tuples (an array made per particle or step would be an allocation each, and slow). Counted
+    with NUMBA_NRT_STATS in a fresh process, on 100 and 1 000 particles."""
+    done = subprocess.run([sys.executable, '-c', NRT_PROBE,
+                           str(REPO / 'msg_configs' / params_file)],
+                          capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, NUMBA_NRT_STATS='1'))
+    assert done.returncode == 0, done.stderr
+    counts = json.loads(done.stdout.strip().splitlines()[-1])
+    (alloc_small, free_small), (alloc_large, free_large) = counts['100'], counts['1000']
+    assert alloc_small == alloc_large
+    assert free_small == alloc_small and free_large == alloc_large
