@@ -28,7 +28,7 @@ from particle_sim.ros import intake as intake_module
 from particle_sim.ros.health import health
 from particle_sim.ros.intake import RequestIntake
 from particle_sim.ros.marker_board import MarkerBoard
-from particle_sim.ros.pacing import TickPacer
+from particle_sim.ros.pacing import TICK_BUDGET, TickPacer
 
 pytestmark = pytest.mark.filterwarnings("ignore:module 'sre_:DeprecationWarning")
 
@@ -186,7 +186,7 @@ def test_pacer_halves_a_slow_advance_and_reports_the_achieved_factor(monkeypatch
         sim.t += 0.3 / 30 / 2 ** pacer.division
         pacer.advance()
         pacer.end(float(wall))
-    # 20 ms of a 33 ms period is over the engine's budget (0.85 of it less the tick's own 20
+    # 20 ms of a 33 ms period is over the engine's budget (0.95 of it less the tick's own 20
     # ms), but no particle took a step: no division
     assert pacer.division == 0
     assert pacer.achieved_rtf(paused=False) == pytest.approx(0.01)
@@ -245,29 +245,29 @@ def test_pacer_divides_a_steadily_slow_engine_and_restores_the_step_when_it_fits
                           lambda steps: cost['step'] * steps + cost['advance'])
     seen = engine.ticks(60)  # 42.3 ms an advance at the nominal step: 4 steps a particle
     assert seen[:4] == [0, 0, 0, 0] and seen[4] == 1  # judged on five advances, not one
-    # settled, not flapping: the budget is 0.85 of the period less the tick's own 1 ms, 27.3
-    # ms; 24.3 ms at 1/2 fits, and twice the step is predicted at 44.6 ms
+    # settled, not flapping: the budget is TICK_BUDGET (0.95) of the period less the tick's own
+    # 1 ms, 30.7 ms; 24.3 ms at 1/2 fits, and twice the step is predicted at 44.6 ms
     assert seen[-20:] == [1] * 20
     figures = engine.pacer.figures()
     assert figures['step_division'] == 1
-    assert figures['engine_budget_ms'] == pytest.approx(1e3 / 30 * 0.85 - 1.0)
+    assert figures['engine_budget_ms'] == pytest.approx(1e3 / 30 * TICK_BUDGET - 1.0)
     assert figures['engine_ms_p99'] == pytest.approx(42.3)  # the advances before dividing
     cost.update(step=0.3e-6, advance=2.5e-3)  # the machine got faster: 14.5 ms fits again
     assert engine.ticks(20)[-1] == 0
 
 
 def test_pacer_predicts_twice_the_step_from_the_kernel_alone(monkeypatch) -> None:
-    """The advance's work outside the tracer kernel (6 ms: the removal, the events) does not
-    double with the step: at 2^1 (17.7 ms, 11.7 of them the kernel) twice the step is predicted
-    at 6 + 11.7 (2 + 0.4) / (1 + 0.4) = 26.1 ms, within the 27.3 ms budget (the whole advance
-    doubled would be 30.3 ms), and it fits: 26.7 ms at 2^0, where the step then stays."""
+    """The advance's work outside the tracer kernel (8 ms: the removal, the events) does not
+    double with the step: at 2^1 (19.7 ms, 11.7 of them the kernel) twice the step is predicted
+    at 8 + 11.7 (2 + 0.4) / (1 + 0.4) = 28.1 ms, within the 30.7 ms budget (the whole advance
+    doubled would be 33.8 ms), and it fits: 28.7 ms at 2^0, where the step then stays."""
     nominal = 0.01 / 30
     engine = CostlyEngine(monkeypatch, 10_000, nominal / 2,
-                          lambda steps: 0.9e-6 * steps + 2.7e-3, serial=6e-3)
+                          lambda steps: 0.9e-6 * steps + 2.7e-3, serial=8e-3)
     engine.pacer.division = 1
     seen = engine.ticks(30)
     assert seen[:4] == [1] * 4 and seen[-20:] == [0] * 20
-    assert engine.pacer.figures()['engine_ms_p50'] == pytest.approx(26.7)
+    assert engine.pacer.figures()['engine_ms_p50'] == pytest.approx(28.7)
 
 
 def test_pacer_gives_the_engine_what_the_rest_of_the_tick_leaves(monkeypatch) -> None:
@@ -277,7 +277,7 @@ def test_pacer_gives_the_engine_what_the_rest_of_the_tick_leaves(monkeypatch) ->
         engine = CostlyEngine(monkeypatch, 10_000, nominal / 4,
                               lambda steps: 0.9e-6 * steps + 6.3e-3, rest=rest)
         costs.append(engine.ticks(40)[-1])
-    # 24.3 ms at 1/2 fits in 27.3 ms (the budget less 1 ms) but not in 18.3 ms (less 10 ms),
+    # 24.3 ms at 1/2 fits in 30.7 ms (the budget less 1 ms) but not in 21.7 ms (less 10 ms),
     # where 15.3 ms at 1/4 does (a fixed half-period budget, 16.7 ms, gave 1/4 for both)
     assert costs == [1, 2]
 
