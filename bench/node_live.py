@@ -30,9 +30,15 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from node import Bench, _node_command
+from engine_ab import GAP
+from node import REPO, Bench, _node_command
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+
+from particle_sim.engine.request import parse_request
+from particle_sim.engine.simulation import Simulation
+from particle_sim.physics.parameters import scenario
+from particle_sim.physics.params_file import read_params_file
 
 RATE, RTF = 30.0, 0.01
 MIX = "diameter: {min: 1.0e-6, max: 50.0e-6, distribution: log-uniform}"
@@ -44,14 +50,6 @@ RELEASE = "position: {r: 0.5, theta: 0.0, z: 0.001}, spread: {r: 0.8, theta: 6.2
 def engine_alone(n: int, size: str) -> float:
     """The median ms of advances 90-150 of the engine alone (module docstring), on
     bv_reference.yaml as the node."""
-    from engine_ab import GAP
-    from node import REPO
-
-    from particle_sim.engine.request import parse_request
-    from particle_sim.engine.simulation import Simulation
-    from particle_sim.physics.parameters import scenario
-    from particle_sim.physics.params_file import read_params_file
-
     params = read_params_file(REPO / 'msg_configs' / 'bv_reference.yaml')
     params.update(max_particles=200_000, max_request_count=max(100_000, n))  # as the node's
     sim = Simulation(scenario(params))
@@ -135,14 +133,13 @@ def main() -> None:
         print(json.dumps(result, indent=2))
         return
     for r in trials:
+        alone = f", engine alone {r['engine_alone_ms']:.1f} ms" if args.calibrate else ''
         print(f"N {r['n']:6d}: achieved RTF {r['rtf_achieved']:.4f}, tick p50 "
               f"{r['tick_ms_p50']:.1f} ms, p99 {r['tick_ms_p99']:.1f} ms, interval p99 "
               f"{r['tick_interval_ms_p99']:.1f} ms, "
               f"{r['steps_per_tick']:.0f} steps/tick, engine p50 {r['engine_ms_p50']:.1f} ms "
               f"(budget {r['engine_budget_ms']:.1f}), step / 2^{r['step_division']}, "
-              f"{r['live_at_end']} live at the end"
-              + (f", engine alone {r['engine_alone_ms']:.1f} ms" if args.calibrate else '')
-              + " "
+              f"{r['live_at_end']} live at the end{alone} "
               f"-> {'keeps up' if keeps_up(r) else 'falls behind'}")
     print(f"{result['particles']}: the node keeps {good} live at {RATE:g} Hz, RTF {RTF} "
           f"(falls behind at {bad})")
