@@ -97,7 +97,7 @@ def test_relative_reynolds_number(kind):
     sc = make_scenario(kind)
     pos, vel, d, rho = states(sc)
     f = breakdown(sc, pos, vel, d, rho)
-    u = Simulation(sc).gas_velocity(pos)
+    u = Simulation(sc).gas_sample(pos)[0]  # the breakdown's own gas velocity
     expected = sc.gas_density * d * np.linalg.norm(u - vel, axis=1) / sc.viscosity
     np.testing.assert_allclose(f['re_r'], expected, rtol=1e-12)
     assert f['re_r'].max() > 0.1
@@ -111,7 +111,7 @@ def test_stokes_and_schiller_naumann_drag_differ_by_f(kind):
     f_sn, f_st = breakdown(sn, pos, vel, d, rho), breakdown(st, pos, vel, d, rho)
     factor = 1 + 0.15 * f_sn['re_r'] ** 0.687
     np.testing.assert_allclose(f_sn['drag'], factor[:, None] * f_st['drag'], rtol=1e-12)
-    u = Simulation(st).gas_velocity(pos)
+    u = Simulation(st).gas_sample(pos)[0]  # the breakdown's own gas velocity
     np.testing.assert_allclose(f_st['drag'], 3 * math.pi * sn.viscosity * d[:, None] * (u - vel),
                                rtol=1e-12)
     assert factor.max() > 1.01
