@@ -49,8 +49,8 @@ REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued reque
 # Fractions of the tick period: what a tick's own work and the engine's advance may fill
 # together (the rest is the timer's jitter), and the least the engine may take. A tick is on
 # time while the two fit in the period, so the step is divided only near it: at 0.85 this
-# machine's bursts of a slower CPU (the engine 1.5x slower for a fraction of a second) divided
-# the step with the ticks still on time, and each division halved the progress for five ticks
+# machine's slow bursts (the same advance 1.5x slower for 5-50 ticks) divided the step with the
+# ticks still on time, and each division halved the progress for five ticks
 # or more (in-process node at 20 000 of the mix, four alternations: the achieved real-time
 # factor over the last 2 s 0.0100 four times at 0.95 against 0.0079-0.0100 at 0.85, ticks over
 # 40 ms 0-1 of 59 either way; BENCHMARKS.md).
