@@ -15,6 +15,13 @@ the particles' age.
         [--steps-may-differ] [--json]
 
 numba compiles the base's kernels on first use (into the same cache, by their sources).
+
+A defect, found 2026-12-18: with both versions in one process, a kernel of the working tree can
+call the base's compiled function of the same name where that function is compiled on its own
+rather than inlined (the working tree's `gas_velocity` read its profile table through the
+base's `table_values`: 0.73 off the exact gas velocity, against 3.6e-13 alone). A comparison is
+sound only where the versions' non-inlined kernel functions are the same; otherwise compare
+separate processes.
 """
 
 from __future__ import annotations

@@ -21,7 +21,6 @@ def test_table_matches_exact_profile(profile, prm):
     table = np.array([table_profile(coef, s) for s in s_values])
     scale = np.abs(exact).max(axis=0) + 1e-300  # per quantity: P, P', P'', Q, ...
     err = (np.abs(table - exact) / scale).max(axis=0)
-    # measured at most 1.4e-11, 1.1e-9 and 8e-8 (BV at kappa 0.01, V 500: its swirl profile)
-    assert err[[0, 3, 6]].max() < 3e-11  # values
-    assert err[[1, 4, 7]].max() < 3e-9  # first derivatives
-    assert err[[2, 5, 8]].max() < 2e-7  # second derivatives (only in the Laplacian)
+    assert err[[0, 3, 6]].max() < 1e-12  # values
+    assert err[[1, 4, 7]].max() < 1e-10  # first derivatives
+    assert err[[2, 5, 8]].max() < 1e-7  # second derivatives (only in the Laplacian)

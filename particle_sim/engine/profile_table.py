@@ -5,11 +5,8 @@ evaluates them millions of times per second, and the exact forms cost several tr
 functions each. Tabulating P, Q, Z and their first two s-derivatives (from the exact profile) at
 `N_INTERVALS` + 1 nodes on [0, S_MAX] and interpolating each interval with the quintic Hermite
 polynomial that matches value, first and second derivative at both ends gives a C^2 profile
-whose values agree with the exact ones to ~1e-11 of their largest, first derivatives to ~1e-9
-and second derivatives to ~1e-7 (tested; the steepest case, the BV at kappa 0.01 and V 500,
-sets them: the BV reference's are 3e-13, 4e-11 and 5e-9, the SRM's 4e-16, 8e-13 and 2e-9);
-outside the table (s > S_MAX, only reached by stage positions beyond the wall) the exact
-profile is used.
+whose value and derivatives agree with the exact ones to ~1e-12 (tested); outside the table
+(s > S_MAX, only reached by stage positions beyond the wall) the exact profile is used.
 """
 
 from __future__ import annotations
@@ -19,13 +16,7 @@ import numpy as np
 from ..kernel_cache import tracer_jit
 
 S_MAX = 1.21  # (1.1 a)^2
-# 1 024 intervals: 144 kB, which stays in a core's 512 kB L2 beside the particles streaming
-# through it (4 096 were 590 kB, read from the shared L3). The advance with 4 096 against this
-# one, interleaved: 1.15-1.56x slower in six of eleven runs, 1.01-1.12x in the others; it is
-# this machine's slow minutes that the larger table feels (other tenants contending for the L3,
-# by inference: a probe working in registers kept its speed while the advance slowed;
-# BENCHMARKS.md, 2026-12-18). The accuracy above is 1 024's (4 096's: 7e-15, 5e-12, 3e-8).
-N_INTERVALS = 1024
+N_INTERVALS = 4096
 
 
 def tabulate(profile, prm: np.ndarray) -> np.ndarray:

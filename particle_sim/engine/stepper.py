@@ -61,7 +61,7 @@ large, carrying the stages out of the chamber or across the axis), is rejected a
 quarter; a particle rejected `MAX_REJECTIONS` times in a row, or starting with a non-finite
 state or a non-positive size or density, leaves as INVALID.
 
-The gas is read from `profile_table` (the exact profiles, interpolated to ~1e-11).
+The gas is read from `profile_table` (the exact profiles, interpolated to ~1e-12).
 
 A call does not cut a particle's last step at its end: the step that carries the particle past
 the call's end is remembered (`memo`, `lead`: layout at MEMO_SIZE), the state at the call's end
