@@ -28,8 +28,6 @@ import numpy as np
 from tick_parts import MIX, REPO, SUBSCRIBER
 
 VERDICT_S = 2.0  # s of wall time the achieved real-time factor is taken over (RTF_WINDOW)
-CLOUD_ONLY = SUBSCRIBER.replace(
-    "node.create_subscription(MarkerArray, '/particle_sim/markers', lambda msg: None, 5)", '')
 
 
 def measure(args) -> dict:
@@ -48,8 +46,8 @@ def measure(args) -> dict:
     node = ParticleSimNode(parameter_overrides=[
         Parameter('record.mcap', value=str(mcap)), Parameter('max_particles', value=200_000),
         Parameter('max_request_count', value=max(100_000, args.n))])
-    subscriber = subprocess.Popen([sys.executable, '-c', SUBSCRIBER if args.markers else
-                                   CLOUD_ONLY, str(args.window + 60)])
+    subscriber = subprocess.Popen([sys.executable, '-c', SUBSCRIBER, str(args.window + 60)]
+                                  + ([] if args.markers else ['cloud']))
     ticks = []
     end = node.pacer.end
 

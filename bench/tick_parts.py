@@ -47,7 +47,8 @@ from visualization_msgs.msg import MarkerArray
 rclpy.init()
 node = rclpy.create_node('tick_parts_subscriber')
 node.create_subscription(PointCloud2, '/particle_sim/particles', lambda msg: None, 5)
-node.create_subscription(MarkerArray, '/particle_sim/markers', lambda msg: None, 5)
+if sys.argv[2:] != ['cloud']:  # the markers too, unless only the cloud is asked for
+    node.create_subscription(MarkerArray, '/particle_sim/markers', lambda msg: None, 5)
 end = time.monotonic() + float(sys.argv[1])
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)

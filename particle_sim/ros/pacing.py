@@ -9,10 +9,9 @@ GIL, so the node's callbacks run beside it). `engine_idle` is clear from a tick'
 the advance it begins is done (or `idle`, when none follows): the recording's writer thread waits
 for it (`recording.mcap_writer`, its gate), so that the copies and the compression of the tick's
 messages take neither the engine's two cores nor the GIL from the tick; they run between the
-advance's end and the next tick. The engine's
-budget is what the rest of the tick leaves of TICK_BUDGET of the period: TICK_BUDGET less the
-median of the last PACING_WINDOW ticks' own work (tick time less the wait for the engine), at
-least MIN_ENGINE_BUDGET.
+advance's end and the next tick. The engine's budget is what the rest of the tick leaves of
+TICK_BUDGET of the period: TICK_BUDGET less the median of the last PACING_WINDOW ticks' own work
+(tick time less the wait for the engine), at least MIN_ENGINE_BUDGET.
 
 A tick advances the engine by real_time_factor / publish_rate over 2^k simulated seconds. The
 pacer judges the engine by the median of its last PACING_WINDOW advances at the current k (one
@@ -50,10 +49,10 @@ REQUEST_BUDGET = 0.25  # fraction of the tick period spent applying queued reque
 # together (the rest is the timer's jitter), and the least the engine may take. A tick is on
 # time while the two fit in the period, so the step is divided only near it: at 0.85 this
 # machine's slow bursts (the same advance 1.5x slower for 5-50 ticks) divided the step with the
-# ticks still on time, and each division halved the progress for five ticks
-# or more (in-process node at 20 000 of the mix, four alternations: the achieved real-time
-# factor over the last 2 s 0.0100 four times at 0.95 against 0.0079-0.0100 at 0.85, ticks over
-# 40 ms 0-1 of 59 either way; BENCHMARKS.md).
+# ticks still on time, and each division halved the progress for five ticks or more (in-process
+# node at 20 000 of the mix, four alternations: the achieved real-time factor over the last 2 s
+# 0.0100 four times at 0.95 against 0.0079-0.0100 at 0.85, ticks over 40 ms 0-1 of 59 either
+# way; BENCHMARKS.md).
 TICK_BUDGET, MIN_ENGINE_BUDGET = 0.95, 0.25
 MAX_TICK_DIVISION = 20  # a slowed tick advances at least the nominal step over 2^this
 # Tracer steps per particle in an advance below which a shorter advance saves little: what is
@@ -174,9 +173,7 @@ class TickPacer:
         typical, budget = statistics.median(self._used), self.engine_budget()
         if (typical > budget and self.division < MAX_TICK_DIVISION
                 and per_particle > MIN_STEPS_TO_DIVIDE):
-            self.division += 1
-            self._used.clear()
-            self._kernel.clear()
+            self._divide(1)
             return
         if self.division == 0:
             return
@@ -184,9 +181,13 @@ class TickPacer:
         rest = statistics.median(u - k for u, k in zip(self._used, self._kernel, strict=True))
         doubled = kernel * (2.0 * per_particle + OUTPUT_STEPS) / (per_particle + OUTPUT_STEPS)
         if rest + doubled <= budget:
-            self.division -= 1
-            self._used.clear()
-            self._kernel.clear()
+            self._divide(-1)
+
+    def _divide(self, by: int) -> None:
+        """The step's division changes by `by`; the advances at the old step are forgotten."""
+        self.division += by
+        self._used.clear()
+        self._kernel.clear()
 
     def end(self, wall: float) -> None:
         """A tick ends at `wall` (monotonic s): its time and the progress of simulated time."""
