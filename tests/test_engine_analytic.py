@@ -111,6 +111,48 @@ def test_small_particle_follows_srm_streamline():
         psi0 * 2 / math.pi, rel=0.05)  # psi ~ z sin(theta) ~ z pi r^2 / 2 near the axis
 
 
+def test_a_particle_on_the_srm_axis_follows_the_linear_axial_flow_exactly():
+    """On the SRM axis the gas moves as u = (0, 0, Z z) with Z constant, so a Stokes particle
+    there (no other force) obeys the linear z'' = lambda (Z z - z'): z(t) = A e^(s1 t) + B
+    e^(s2 t), s^2 + lambda s - lambda Z = 0. The tracer (Cartesian form on the axis, the strain
+    Z frozen into its (z, w_z) block) follows it within 1e-7 a while e^(s1 t) grows 100-fold
+    (measured 1.9e-8 a), and exits at the analytic time, in 18 steps (301 with the growth in
+    the explicit remainder)."""
+    sc = scenario({'chamber': 'srm', 'forces.drag_law': 'stokes', 'forces.gravity': False,
+                   'forces.virtual_mass': False, 'forces.pressure_gradient': False,
+                   'forces.saffman': False, 'forces.faxen': False})
+    sim = Simulation(sc)
+    a, d, rho_p = sc.radius, 5e-6, sc.particle_density(200.0)
+    z0 = 0.05 * a
+    gas = sim.gas_velocity(np.array([[0.0, 0.0, z0], [0.0, 0.0, 2.0 * z0]]))
+    assert np.all(gas[:, :2] == 0.0)
+    strain = gas[0, 2] / z0
+    assert gas[1, 2] == pytest.approx(2.0 * strain * z0, rel=1e-12)
+    lam = 18.0 * sc.viscosity / (rho_p * d**2)
+    root = math.sqrt(lam * lam + 4.0 * lam * strain)
+    s1, s2 = 0.5 * (-lam + root), 0.5 * (-lam - root)
+    big = (strain * z0 - s2 * z0) / (s1 - s2)  # z(0) = z0, z'(0) = Z z0: moving with the gas
+    sim.add_particles([[0.0, 0.0, z0]], None, d, rho_p)
+
+    def exact(t):
+        return big * math.exp(s1 * t) + (z0 - big) * math.exp(s2 * t)
+
+    t_exit = brentq(lambda t: exact(t) - sc.length, 0.0, 100.0 / s1)
+    assert exact(t_exit) / z0 > 50.0
+    worst = 0.0
+    while sim.t < 0.9 * t_exit:
+        sim.advance(0.02 * t_exit)
+        x, y, z = sim.particles.state[:3, 0]
+        assert x == 0.0 and y == 0.0
+        worst = max(worst, abs(z - exact(sim.t)) / a)
+    assert worst < 1e-7
+    events = sim.advance(t_exit)
+    (ev,) = events.to_dicts()
+    assert ev['type'] == 'exit'
+    assert ev['t'] == pytest.approx(t_exit, rel=1e-7)
+    assert ev['steps'] <= 30, ev['steps']
+
+
 def test_tracer_in_bv_moves_with_the_gas_inner_vortex():
     """A 1 um particle at r = 0.5 in the BV swirls with u_theta > 0 and moves towards the exit."""
     sc = scenario({'chamber': 'bv'})

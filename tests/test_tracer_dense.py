@@ -63,7 +63,8 @@ def test_the_dense_output_is_what_an_exact_step_to_the_advance_end_gives(diamete
         if not ps.n or ps.lead[0] <= 0.0:
             continue
         m = ps.memo[0]
-        frame = (int(m[stepper.M_FORM]), m[stepper.M_PHI], m[stepper.M_RN], m[stepper.M_SPIN])
+        frame = (int(m[stepper.M_FORM]), m[stepper.M_PHI], m[stepper.M_RN], m[stepper.M_SPIN],
+                 m[stepper.M_STRAIN])
         tau = m[stepper.M_H] - ps.lead[0]
         exact = stepper.etd_step(
             sim._kind, sim._prm, sim._tab, sim._g, coef, sim._c, m[stepper.M_LAM], frame, tau,

@@ -132,7 +132,8 @@ def test_the_tracer_equations_are_the_cartesian_equations_rewritten(kind):
     turning frame's (x', w') (frame rate Omega, at a time tau into the step) equal the
     Cartesian (x', v') rewritten: r' = v_r, theta' = v_theta / r, w_local' = R w_cart' +
     theta' (w_theta, -w_r, 0); in a frame turned by phi + Omega tau: x' = R v - Omega e_z x x,
-    w' = R w_cart' + Omega (w_y, -w_x, 0)."""
+    w' = R w_cart' + Omega (w_y, -w_x, 0). Each with a strain S frozen into the (z, w_z) block
+    (its N_z = u_z - S z: z' = S z - w_z + N_z)."""
     sim = make_sim(kind)
     c = sim._c
     rng = np.random.default_rng(7)
@@ -152,11 +153,12 @@ def test_the_tracer_equations_are_the_cartesian_equations_rewritten(kind):
         rate = drag_rate(coef, c, *w)
         lam = drag_slope(coef, rate)
         p = (r, 0.0, z, *w)
+        strain = rng.uniform(0.0, 2.0) * vs / sim.scenario.radius
         n = np.array(stepper._derivative(smp, coef, c, lam, rate, p,
-                                         (stepper.MERIDIONAL, theta, r, 0.0), 0.0))
+                                         (stepper.MERIDIONAL, theta, r, 0.0, strain), 0.0))
         vel = rot @ xdot
         thetadot = vel[1] / r
-        mine = np.concatenate([n[:3] - w, n[3:] - lam * w])
+        mine = np.concatenate([n[:3] - w + [0.0, 0.0, strain * z], n[3:] - lam * w])
         expected = np.concatenate([[vel[0], vel[1], vel[2]],
                                    rot @ wdot + thetadot * np.array([w[1], -w[0], 0.0])])
         scale = np.abs(expected).max()
@@ -168,8 +170,8 @@ def test_the_tracer_equations_are_the_cartesian_equations_rewritten(kind):
         smp = stepper.flow_sample(sim._kind, sim._prm, sim._tab, sim._g, stepper.CARTESIAN,
                                   *xf)
         n = np.array(stepper._derivative(smp, coef, c, lam, rate, (*xf, *wf),
-                                         (stepper.CARTESIAN, phi, 0.0, omega), tau))
-        mine = np.concatenate([n[:3] - wf, n[3:] - lam * wf])
+                                         (stepper.CARTESIAN, phi, 0.0, omega, strain), tau))
+        mine = np.concatenate([n[:3] - wf + [0.0, 0.0, strain * z], n[3:] - lam * wf])
         expected = np.concatenate([rot @ xdot - omega * np.array([-xf[1], xf[0], 0.0]),
                                    rot @ wdot + omega * np.array([wf[1], -wf[0], 0.0])])
         scale = np.abs(expected).max()
@@ -325,3 +327,14 @@ def test_every_bv_reference_particle_reaches_its_fate_within_1000_steps(diameter
     fate = bv_reference_fate(diameter, r, forces)
     assert fate['type'] in ('exit', 'wall_impact', 'headwall')
     assert 0 < fate['steps'] <= 1000, fate['steps']
+
+
+def test_the_particles_rising_in_the_inner_vortex_spend_no_steps_on_the_axial_growth():
+    """The 1 um BV reference particle from r/a = 0.1 rises in the inner vortex, where the gas's
+    axial velocity grows as u_z = z Z(r): with the strain Z(r_n) frozen into the (z, w_z) block
+    the growth is integrated exactly, and it exits within 300 steps (meridional Radau at rtol
+    1e-8: 287; 480 with the growth in the explicit remainder, where z's error estimate set the
+    step)."""
+    fate = bv_reference_fate(1e-6, 0.1, 'drag')
+    assert fate['type'] == 'exit'
+    assert fate['steps'] <= 300, fate['steps']

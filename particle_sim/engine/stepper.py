@@ -151,14 +151,15 @@ _ERR_SCALE, _ERR_MANTISSA, _ERR_INVERSE, _ERR_SERIES = power_tables(repr(-ALPHA)
 _PREV_SCALE, _PREV_MANTISSA, _PREV_INVERSE, _PREV_SERIES = power_tables(repr(BETA))
 TWO_PI = 2.0 * math.pi
 # The tracer's memory of a particle between calls (`ParticleSet.memo`, one row per particle):
-# its last accepted step, for the dense output (frame form, angle phi, r_n, spin; frozen drag
-# slope lam; length h; start state; N at the start, at stage 5 (h / 2) and at the result), the
-# state the next step starts from (its frame angle, state, gas sample and drag rate there) and
-# the chamber-frame state the call left in `state` (the memory holds while that is unchanged).
-(M_FORM, M_PHI, M_RN, M_SPIN, M_LAM, M_H) = range(6)
-M_START, M_N1, M_N5, M_NEND = 6, 12, 18, 24
-M_PHI_NEXT, M_NEXT, M_SAMPLE, M_RATE, M_OUT = 30, 31, 37, 52, 53
-MEMO_SIZE = 59
+# its last accepted step, for the dense output (frame form, angle phi, r_n, spin, strain;
+# frozen drag slope lam; length h; start state; N at the start, at stage 5 (h / 2) and at the
+# result), the state the next step starts from (its frame angle, state, gas sample and drag
+# rate there) and the chamber-frame state the call left in `state` (the memory holds while
+# that is unchanged).
+(M_FORM, M_PHI, M_RN, M_SPIN, M_STRAIN, M_LAM, M_H) = range(7)
+M_START, M_N1, M_N5, M_NEND = 7, 13, 19, 25
+M_PHI_NEXT, M_NEXT, M_SAMPLE, M_RATE, M_OUT = 31, 32, 38, 53, 54
+MEMO_SIZE = 60
 
 
 def geometry(radius, velocity, length, surface_contact, wall_radius, max_step, step_fraction,
@@ -291,8 +292,9 @@ def _frame_angle(fr, p, tau):
 
 @tracer_jit(inline='always')
 def _rates(smp, coef, c, p, fr, tau):
-    """The parts of N (`_derivative`) that do not depend on the drag: N_x (m/s) and K = G (u - w)
-    - a(w) + spin J w (m/s^2), N_w = (lam - lambda(w)) w + K."""
+    """The parts of N (`_derivative`) that do not depend on the drag: N_x (m/s; its z part
+    u_z - strain z, the strain fr[4] frozen in the linear part) and K = G (u - w) - a(w) +
+    spin J w (m/s^2), N_w = (lam - lambda(w)) w + K."""
     wx, wy, wz = p[3], p[4], p[5]
     ux, uy, uz = smp[UX], smp[UY], smp[UZ]
     vx, vy, vz = ux - wx, uy - wy, uz - wz
@@ -306,7 +308,7 @@ def _rates(smp, coef, c, p, fr, tau):
         nx, ny = ux + spin * p[1], uy - spin * p[0]
     gx, gy, gz = _frame_gravity(c, _frame_angle(fr, p, tau))
     ax, ay, az = other_acceleration(coef, c, smp, wx, wy, wz, gx, gy, gz)
-    return (nx, ny, uz,
+    return (nx, ny, uz - fr[4] * p[2],
             smp[G_XX] * vx + smp[G_XY] * vy + smp[G_XZ] * vz - ax + spin * wy,
             smp[G_YX] * vx + smp[G_YY] * vy + smp[G_YZ] * vz - ay - spin * wx,
             smp[G_ZX] * vx + smp[G_ZY] * vy + smp[G_ZZ] * vz - az)
@@ -337,19 +339,74 @@ def _stage(kind, prm, tab, g, coef, c, lam, fr, tau, p):
 
 
 @tracer_jit(inline='always')
-def _start(s, cx, cw):
-    """exp(c hL) applied to s = (x, w): (x + cx w, cw w) per component."""
-    return (s[0] + cx * s[3], s[1] + cx * s[4], s[2] + cx * s[5], cw * s[3], cw * s[4],
+def _start(s, k):
+    """exp(c hL) applied to s = (x, w), k = (cx, cw, ez, cxz): (x + cx w, cw w) for r and psi
+    (or x and y), (ez z + cxz w_z, cw w_z) for z."""
+    cx, cw, ez, cxz = k
+    return (s[0] + cx * s[3], s[1] + cx * s[4], ez * s[2] + cxz * s[5], cw * s[3], cw * s[4],
             cw * s[5])
 
 
 @tracer_jit(inline='always')
 def _plus(p, k, f):
-    """p = (x, w) plus N = f with the weights k = (a_x, beta, a_w): a_x N_x + beta N_w in the
-    position, a_w N_w in the slip."""
+    """p = (x, w) plus N = f with the weights k = (a_x, beta, a_w, a_z, beta_z): a_x N_x +
+    beta N_w in the position (a_z, beta_z for z), a_w N_w in the slip."""
     return (p[0] + k[0] * f[0] + k[1] * f[3], p[1] + k[0] * f[1] + k[1] * f[4],
-            p[2] + k[0] * f[2] + k[1] * f[5], p[3] + k[2] * f[3], p[4] + k[2] * f[4],
+            p[2] + k[3] * f[2] + k[4] * f[5], p[3] + k[2] * f[3], p[4] + k[2] * f[4],
             p[5] + k[2] * f[5])
+
+
+@tracer_jit(inline='always')
+def _coefficients(q0, q1, q2, q3, p0, p1, p2, p3):
+    """The method's coefficient functions at one eigenvalue x of hL, from q_k = phi_k(x / 2) and
+    p_k = phi_k(x): exp(hL / 2), exp(hL), then a_21, a_31, a_32, a_41, a_42, a_51, a_52, a_54,
+    b_1, b_4, b_5 over h (Hochbruck & Ostermann 2005, eq. 5.19; a_43 = a_42, a_53 = a_52)."""
+    a52 = 0.5 * q2 - p3 + 0.25 * p2 - 0.5 * q3
+    a54 = 0.25 * q2 - a52
+    return (q0, p0, 0.5 * q1, 0.5 * q1 - q2, q2, p1 - 2.0 * p2, p2, 0.5 * q1 - 2.0 * a52 - a54,
+            a52, a54, p1 - 3.0 * p2 + 4.0 * p3, 4.0 * p3 - p2, 4.0 * p2 - 8.0 * p3)
+
+
+# phi_0..phi_3 at 0, and _coefficients there (the r and psi rows: a classical Runge–Kutta
+# method)
+_AT_ZERO_PHI = (1.0, 1.0, 0.5, 1.0 / 6.0)
+_AT_ZERO = (1.0, 1.0, 0.5, 0.0, 0.5, 0.0, 0.5, 0.25, 0.125, 0.0, 1.0 / 6.0, 1.0 / 6.0,
+            2.0 / 3.0)
+
+
+@tracer_jit(inline='always')
+def _phi_divided(x, y, px, py):
+    """(phi_k(x) - phi_k(y)) / (x - y) for k = 0..3, x >= 0 >= y, x > y, from px = _phi(x) and
+    py = _phi(y): the series of the divided differences when both are within (-1, 1), else
+    directly (then x - y >= 1, and the difference loses at most a digit)."""
+    if x - y < 1.0:
+        d3, hm, ym = 0.0, 1.0, 1.0  # d3 = sum_m H_m / (m + 4)!, H_m = sum_i x^i y^(m - i)
+        for m in range(17):
+            d3 += hm * _INV_FACTORIAL[m + 4]
+            ym *= y
+            hm = x * hm + ym
+        d2 = x * d3 + py[3]  # (phi_k(x) - phi_k(y)) / (x - y) = x D_(k+1) + phi_(k+1)(y)
+        d1 = x * d2 + py[2]
+        return x * d1 + py[1], d1, d2, d3
+    inv = 1.0 / (x - y)
+    return ((px[0] - py[0]) * inv, (px[1] - py[1]) * inv, (px[2] - py[2]) * inv,
+            (px[3] - py[3]) * inv)
+
+
+@tracer_jit(inline='always')
+def _weights(j, cp, sl, po, cz, h):
+    """The weights (h a_x, h beta, h a_w, h a_z, h beta_z) of N_x and N_w in a stage's position
+    and slip (`_plus`) for coefficient j of `_coefficients`. Each coefficient A(hL) is, per
+    block [[x, -h], [0, y]] of hL, [[A(x), -h (A(x) - A(y)) / (x - y)], [0, A(y)]]: A at the
+    slip's eigenvalue y = -lam h (sl), at the position's (0 for r and psi: _AT_ZERO; the frozen
+    strain times h for z: po), and its divided differences (cp for r and psi, cz for z)."""
+    return h * _AT_ZERO[j], -h * h * cp[j], h * sl[j], h * po[j], -h * h * cz[j]
+
+
+@tracer_jit(inline='always')
+def _exp_weights(j, cp, sl, po, cz, h):
+    """The weights (cx, cw, ez, cxz) of exp(c hL) (`_start`), c = 1/2 for j = 0, 1 for j = 1."""
+    return -h * cp[j], sl[j], po[j], -h * cz[j]
 
 
 @tracer_jit
@@ -357,34 +414,38 @@ def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     """One step of length h (s) of the stiff-order-4 exponential Runge–Kutta method of
     Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19) from the state s0 =
     (position, slip) of frame fr, where N is f1 (`_derivative` with the drag rate lam, 1/s,
-    frozen for the step).
+    and the axial strain fr[4], 1/s, frozen for the step).
 
-    Each coefficient a_ij(hL), b_j(hL) is a combination of phi_k(c hL), and for the block
-    L = [[0, -1], [0, -lam]] phi_k(c hL) = [[1/k!, -c h phi_{k+1}(c z)], [0, phi_k(c z)]],
-    z = -lam h: the weights below are (h a_x, h beta, h a_w) of N_x and N_w in the position and
-    slip of each stage. Returns the new state; for the error estimate, the fourth stage's N
-    (the stage at t + h); for the dense output, the fifth's (at t + h / 2); and the fourth's
-    weights in the result.
+    Each coefficient a_ij(hL), b_j(hL) is a combination of phi_k(c hL), c in {1/2, 1}, for the
+    blocks L = [[0, -1], [0, -lam]] (r, psi) and [[strain, -1], [0, -lam]] (z): the weights
+    below are those of N_x and N_w in the position and slip of each stage (`_weights`).
+    Returns the new state; for the error estimate, the fourth stage's N (the stage at t + h);
+    for the dense output, the fifth's (at t + h / 2); and the fourth's weights in the result.
     """
-    (e2, q1, q2, q3, q4), (e1, p1, p2, p3, p4) = _phi_twice(-lam * h)  # phi_k(c z), c = 1/2, 1
+    y = -lam * h
+    (e2, q1, q2, q3, q4), (e1, p1, p2, p3, p4) = _phi_twice(y)  # phi_k(c y), c = 1/2, 1
+    sl = _coefficients(e2, q1, q2, q3, e1, p1, p2, p3)
+    # (A(0) - A(y)) / -y: phi_k(c y) - 1/k! = c y phi_(k+1)(c y)
+    cp = _coefficients(0.5 * q1, 0.5 * q2, 0.5 * q3, 0.5 * q4, p1, p2, p3, p4)
+    po, cz = _AT_ZERO, cp
+    if fr[4] > 0.0:
+        x = fr[4] * h
+        xh, xf = _phi_twice(x)
+        dh = _phi_divided(0.5 * x, 0.5 * y, xh, (e2, q1, q2, q3, q4))
+        df = _phi_divided(x, y, xf, (e1, p1, p2, p3, p4))
+        po = _coefficients(xh[0], xh[1], xh[2], xh[3], xf[0], xf[1], xf[2], xf[3])
+        cz = _coefficients(0.5 * dh[0], 0.5 * dh[1], 0.5 * dh[2], 0.5 * dh[3], df[0], df[1],
+                           df[2], df[3])
+    k21, k31, k32 = (_weights(2, cp, sl, po, cz, h), _weights(3, cp, sl, po, cz, h),
+                     _weights(4, cp, sl, po, cz, h))
+    k41, k42 = _weights(5, cp, sl, po, cz, h), _weights(6, cp, sl, po, cz, h)
+    k51, k52, k54 = (_weights(7, cp, sl, po, cz, h), _weights(8, cp, sl, po, cz, h),
+                     _weights(9, cp, sl, po, cz, h))
+    kb1, kb4, kb5 = (_weights(10, cp, sl, po, cz, h), _weights(11, cp, sl, po, cz, h),
+                     _weights(12, cp, sl, po, cz, h))
     hh = 0.5 * h
-    h4 = 0.25 * h
-    cx2, cx1 = -hh * q1, -h * p1  # the -w coupling of exp(c hL) in the position row
-    k21 = (hh, -h * h4 * q2, hh * q1)
-    k31 = (0.0, h * (-h4 * q2 + hh * q3), h * (0.5 * q1 - q2))
-    k32 = (hh, -h * hh * q3, h * q2)
-    k41 = (0.0, h * h * (2.0 * p3 - p2), h * (p1 - 2.0 * p2))
-    k42 = (hh, -h * h * p3, h * p2)
-    w52 = 0.5 * q2 - p3 + 0.25 * p2 - 0.5 * q3
-    b52 = -h4 * q3 + h * p4 - h4 * p3 + h4 * q4
-    w54, b54 = 0.25 * q2 - w52, -0.125 * h * q3 - b52
-    k51 = (h4, h * (-h4 * q2 - 2.0 * b52 - b54), h * (0.5 * q1 - 2.0 * w52 - w54))
-    k52 = (0.125 * h, h * b52, h * w52)
-    k54 = (0.0, h * b54, h * w54)
-    kb1 = (h / 6.0, h * h * (3.0 * p3 - p2 - 4.0 * p4), h * (p1 - 3.0 * p2 + 4.0 * p3))
-    kb4 = (h / 6.0, h * h * (p3 - 4.0 * p4), h * (4.0 * p3 - p2))
-    kb5 = (h * 2.0 / 3.0, h * h * (8.0 * p4 - 4.0 * p3), h * (4.0 * p2 - 8.0 * p3))
-    half, full = _start(s0, cx2, e2), _start(s0, cx1, e1)
+    half = _start(s0, _exp_weights(0, cp, sl, po, cz, h))
+    full = _start(s0, _exp_weights(1, cp, sl, po, cz, h))
     f2 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh, _plus(half, k21, f1))
     f3 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh, _plus(_plus(half, k31, f1), k32, f2))
     s23 = (f2[0] + f3[0], f2[1] + f3[1], f2[2] + f3[2], f2[3] + f3[3], f2[4] + f3[4],
@@ -504,7 +565,8 @@ def _error_norm(g, lam, f4, f5, kb4):
     dx = dw = 0.0
     for k in range(3):
         dnx, dnw = f4[k] - f5[k], f4[k + 3] - f5[k + 3]
-        dx = max(dx, abs(kb4[0] * dnx + kb4[1] * dnw))
+        bx, bw = (kb4[3], kb4[4]) if k == 2 else (kb4[0], kb4[1])
+        dx = max(dx, abs(bx * dnx + bw * dnw))
         dw = max(dw, abs(kb4[2] * dnw))
     return max(dx / g[RADIUS], dw / _speed_scale(g, lam)) / g[TOLERANCE]
 
@@ -572,8 +634,9 @@ def _to_cartesian(fr, p, smp, tau):
 
 
 @tracer_jit(inline='always')
-def _dense_pair(memo, i, k, tau, ex, p1, p2, p3, p4):
-    """Component k of _dense: (position, slip)."""
+def _dense_pair(memo, i, k, tau, po, cp, sl):
+    """Component k of _dense: (position, slip), from the block's phi_k (k = 0..3) at its
+    position's eigenvalue (po), their divided differences (cp) and phi_k at -lam tau (sl)."""
     h = memo[i, M_H]
     x0, w0 = memo[i, M_START + k], memo[i, M_START + 3 + k]
     a_x, a_w = memo[i, M_N1 + k], memo[i, M_N1 + 3 + k]
@@ -583,10 +646,10 @@ def _dense_pair(memo, i, k, tau, ex, p1, p2, p3, p4):
     b_x, b_w = (4.0 * m_x - 3.0 * a_x - e_x) * inv_h, (4.0 * m_w - 3.0 * a_w - e_w) * inv_h
     c_x = 2.0 * (a_x - 2.0 * m_x + e_x) * inv_h * inv_h
     c_w = 2.0 * (a_w - 2.0 * m_w + e_w) * inv_h * inv_h
-    w = ex * w0 + tau * (p1 * a_w + tau * (p2 * b_w + 2.0 * tau * p3 * c_w))
-    x = (x0 + tau * (a_x - p1 * w0 - tau * p2 * a_w)
-         + tau * tau * (0.5 * b_x - tau * p3 * b_w)
-         + 2.0 * tau * tau * tau * (c_x / 6.0 - tau * p4 * c_w))
+    w = sl[0] * w0 + tau * (sl[1] * a_w + tau * (sl[2] * b_w + 2.0 * tau * sl[3] * c_w))
+    x = (po[0] * x0 - tau * cp[0] * w0 + tau * (po[1] * a_x - tau * cp[1] * a_w)
+         + tau * tau * (po[2] * b_x - tau * cp[2] * b_w)
+         + 2.0 * tau * tau * tau * (po[3] * c_x - tau * cp[3] * c_w))
     return x, w
 
 
@@ -597,17 +660,25 @@ def _dense(memo, i, tau):
     values at the step's start, at stage 5 (h / 2) and at the result, integrated with the
     linear part exactly, u(tau) = exp(tau L) u_n + tau phi_1(tau L) A + tau^2 phi_2(tau L) B
     + 2 tau^3 phi_3(tau L) C."""
-    ex, p1, p2, p3, p4 = _phi(-memo[i, M_LAM] * tau)
-    x0, w0 = _dense_pair(memo, i, 0, tau, ex, p1, p2, p3, p4)
-    x1, w1 = _dense_pair(memo, i, 1, tau, ex, p1, p2, p3, p4)
-    x2, w2 = _dense_pair(memo, i, 2, tau, ex, p1, p2, p3, p4)
+    y = -memo[i, M_LAM] * tau
+    sl = _phi(y)
+    cp = (sl[1], sl[2], sl[3], sl[4])  # (phi_k(0) - phi_k(y)) / -y = phi_(k+1)(y)
+    x0, w0 = _dense_pair(memo, i, 0, tau, _AT_ZERO_PHI, cp, sl)
+    x1, w1 = _dense_pair(memo, i, 1, tau, _AT_ZERO_PHI, cp, sl)
+    po, cz = _AT_ZERO_PHI, cp
+    if memo[i, M_STRAIN] > 0.0:
+        x = memo[i, M_STRAIN] * tau
+        px = _phi(x)
+        po, cz = (px[0], px[1], px[2], px[3]), _phi_divided(x, y, px, sl)
+    x2, w2 = _dense_pair(memo, i, 2, tau, po, cz, sl)
     return x0, x1, x2, w0, w1, w2
 
 
 @tracer_jit
 def _dense_output(kind, prm, tab, g, memo, i, tau):
     """The chamber-frame state (x, v), SI, tau (s) into particle i's remembered step."""
-    fr = (int(memo[i, M_FORM]), memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN])
+    fr = (int(memo[i, M_FORM]), memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN],
+          memo[i, M_STRAIN])
     p = _dense(memo, i, tau)  # at (r, 0, z) the Cartesian gas velocity is the local one
     gas = flow_velocity(kind, prm, tab, g, p[0], p[1] if fr[0] == CARTESIAN else 0.0, p[2])
     return _to_cartesian(fr, p, gas, tau)
@@ -616,7 +687,7 @@ def _dense_output(kind, prm, tab, g, memo, i, tau):
 @tracer_jit
 def _remember_step(memo, i, fr, lam, h, s, f1, f5, f_end):
     """Keep particle i's accepted step for _dense (the layout of MEMO_SIZE)."""
-    memo[i, M_FORM], memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN] = fr
+    memo[i, M_FORM], memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN], memo[i, M_STRAIN] = fr
     memo[i, M_LAM], memo[i, M_H] = lam, h
     for k in range(6):
         memo[i, M_START + k] = s[k]
@@ -711,11 +782,12 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
                                        vel[1], vel[2])
             form = MERIDIONAL
         spin = 0.5 * (smp0[G_YX] - smp0[G_XY]) if form == CARTESIAN else 0.0
-        fr = (form, phi, s[0], spin)
+        strain = max(smp0[G_ZZ], 0.0)  # frozen into the (z, w_z) block when the flow stretches
+        fr = (form, phi, s[0], spin, strain)
         h = min(h, _step_bound(g, smp0))
         lam = drag_slope(coef, rate0)
-        f1 = _with_drag(k0, lam, rate0, s) if carried else \
-            _derivative(smp0, coef, c, lam, rate0, s, fr, 0.0)
+        f1 = _with_drag((k0[0], k0[1], k0[2] - strain * s[2], k0[3], k0[4], k0[5]), lam, rate0,
+                        s) if carried else _derivative(smp0, coef, c, lam, rate0, s, fr, 0.0)
         misses = 0
         cut = False  # the step ends at the call's end (a crossing found past it)
         smp1, rate1, f_end, k_end = smp0, rate0, f1, f1
@@ -801,8 +873,8 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
         t += h_try
         phi, s, smp0, rate0 = phi_next, s_next, smp1, rate1
         carried = carry and form == MERIDIONAL
-        k0 = (k_end[0], smp1[UY], k_end[2], k_end[3], k_end[4], k_end[5])
-    out = _to_cartesian((form, phi, s[0], 0.0), s, smp0, 0.0)
+        k0 = (k_end[0], smp1[UY], smp1[UZ], k_end[3], k_end[4], k_end[5])
+    out = _to_cartesian((form, phi, s[0], 0.0, 0.0), s, smp0, 0.0)
     if t_reached[i] < dt:  # paused: the next pass starts from the chamber-frame state
         for k in range(6):
             state[k, i] = out[k]
