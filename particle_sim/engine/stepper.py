@@ -24,11 +24,14 @@ there divides by r, and a particle that co-rotates with the core costs no steps 
 
 Over one step the drag slope lambda_n = d(f |w|)/d|w| / tau_eff at the start is frozen into the
 linear part L = [[0, -1], [0, -lambda_n]] (per component pair (position, slip)), the rest being
-the explicit remainder N. The step is the stiff-order-4 exponential Runge–Kutta method of
-Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19), whose coefficients are
-combinations of
+the explicit remainder N. The axial pair also has the gas's axial strain S = du_z/dz at the start
+frozen in when the flow stretches (S > 0): L_z = [[S, -1], [0, -lambda_n]], N_z = u_z - S z, so
+that a particle rising with the gas (u_z = z Z(r) in both chambers) has its axial growth
+integrated exactly. The step is the stiff-order-4 exponential Runge–Kutta method of Hochbruck &
+Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19), whose coefficients A(hL) are combinations
+of phi_k(c hL), c in {1/2, 1}; for a block [[x, -h], [0, y]] of hL (x = 0 or S h, y = -lambda_n h)
 
-    phi_k(c hL) = [[1/k!, -c h phi_{k+1}(c z)], [0, phi_k(c z)]],   z = -lambda_n h,
+    A(hL) = [[A(x), -h (A(x) - A(y)) / (x - y)], [0, A(y)]],
 
 so a particle of any response time tau_p is stable and accurate at any step, and for
 lambda h -> 0 the scheme is a classical fourth-order Runge–Kutta method.
@@ -241,9 +244,10 @@ def _phi_twice(z):
 
 @tracer_jit(inline='always')
 def _phi_series(z):
-    """_phi for |z| < 1, from the series."""
+    """_phi for |z| < 1, from the series: to z^16 (its rest < 1e-19 of phi_4), to z^8 for
+    |z| < 1/8 (the frozen strain's x = S h, a heavy particle's short step)."""
     p4 = 0.0
-    for j in range(16, -1, -1):
+    for j in range(16 if abs(z) >= 0.125 else 8, -1, -1):
         p4 = p4 * z + _INV_FACTORIAL[j + 4]
     p3 = 1.0 / 6.0 + z * p4
     p2 = 0.5 + z * p3
@@ -381,7 +385,7 @@ def _phi_divided(x, y, px, py):
     directly (then x - y >= 1, and the difference loses at most a digit)."""
     if x - y < 1.0:
         d3, hm, ym = 0.0, 1.0, 1.0  # d3 = sum_m H_m / (m + 4)!, H_m = sum_i x^i y^(m - i)
-        for m in range(17):
+        for m in range(17 if x - y >= 0.125 else 11):
             d3 += hm * _INV_FACTORIAL[m + 4]
             ym *= y
             hm = x * hm + ym
