@@ -103,8 +103,8 @@ EVENT_CASES = [('exit', 1e-6), ('exit', 25e-6), ('exit', 50e-6),
 @pytest.mark.parametrize(('case', 'diameter'), EVENT_CASES)
 def test_event_time_and_place_follow_the_tolerance_with_all_forces(diameter, case):
     """All forces on: the event's time and 3-D position move by < 1e-4 (relative, and 1e-5 a)
-    from the default tolerance to one 100x tighter, and by no more from there."""
-    e1, e2, e3 = (located_event(case, diameter, tol, {}) for tol in (1e-8, 1e-10, 1e-12))
+    from the default tolerance (1e-9) to 1e-13, and by no more from 100x tighter."""
+    e1, e2, e3 = (located_event(case, diameter, tol, {}) for tol in (1e-9, 1e-11, 1e-13))
     moved = [np.linalg.norm([a[c] - b[c] for c in 'xyz']) for a, b in ((e1, e3), (e2, e3))]
     assert moved[0] < 1e-5 * 0.1 and moved[1] <= moved[0], moved
     assert abs(e1['t'] - e3['t']) < 1e-4 * e3['t']

@@ -64,7 +64,7 @@ def test_the_dense_output_is_what_an_exact_step_to_the_advance_end_gives(diamete
             continue
         m = ps.memo[0]
         frame = (int(m[stepper.M_FORM]), m[stepper.M_PHI], m[stepper.M_RN], m[stepper.M_SPIN],
-                 m[stepper.M_STRAIN])
+                 m[stepper.M_STRAIN], m[stepper.M_SHEAR])
         tau = m[stepper.M_H] - ps.lead[0]
         exact = stepper.etd_step(
             sim._kind, sim._prm, sim._tab, sim._g, coef, sim._c, m[stepper.M_LAM], frame, tau,

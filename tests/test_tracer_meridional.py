@@ -133,7 +133,8 @@ def test_the_tracer_equations_are_the_cartesian_equations_rewritten(kind):
     Cartesian (x', v') rewritten: r' = v_r, theta' = v_theta / r, w_local' = R w_cart' +
     theta' (w_theta, -w_r, 0); in a frame turned by phi + Omega tau: x' = R v - Omega e_z x x,
     w' = R w_cart' + Omega (w_y, -w_x, 0). Each with a strain S frozen into the (z, w_z) block
-    (its N_z = u_z - S z: z' = S z - w_z + N_z)."""
+    (its N_z = u_z - S z: z' = S z - w_z + N_z), the meridional one with a shear C coupling r
+    into psi (psi' = C (r - r_n) - w_theta + N_psi) and r_n off r (psi' = r_n theta')."""
     sim = make_sim(kind)
     c = sim._c
     rng = np.random.default_rng(7)
@@ -146,7 +147,7 @@ def test_the_tracer_equations_are_the_cartesian_equations_rewritten(kind):
         xdot, _, wdot = cartesian_rates(sim, coef, x, v)
         rot = turn(theta)
         w_cart = u - v
-        # meridional: state (r, 0, z, w_local), frame (theta, r_n = r)
+        # meridional: state (r, 0, z, w_local), frame (theta, r_n near r)
         w = rot @ w_cart
         smp = stepper.flow_sample(sim._kind, sim._prm, sim._tab, sim._g, stepper.MERIDIONAL,
                                   r, 0.0, z)
@@ -154,12 +155,16 @@ def test_the_tracer_equations_are_the_cartesian_equations_rewritten(kind):
         lam = drag_slope(coef, rate)
         p = (r, 0.0, z, *w)
         strain = rng.uniform(0.0, 2.0) * vs / sim.scenario.radius
-        n = np.array(stepper._derivative(smp, coef, c, lam, rate, p,
-                                         (stepper.MERIDIONAL, theta, r, 0.0, strain), 0.0))
+        shear = rng.normal(0.0, 10.0) * vs / sim.scenario.radius
+        r_n = r * (1.0 + rng.uniform(-0.05, 0.05))
+        n = np.array(stepper._derivative(
+            smp, coef, c, lam, rate, p, (stepper.MERIDIONAL, theta, r_n, 0.0, strain, shear),
+            0.0))
         vel = rot @ xdot
         thetadot = vel[1] / r
-        mine = np.concatenate([n[:3] - w + [0.0, 0.0, strain * z], n[3:] - lam * w])
-        expected = np.concatenate([[vel[0], vel[1], vel[2]],
+        mine = np.concatenate([n[:3] - w + [0.0, shear * (r - r_n), strain * z],
+                               n[3:] - lam * w])
+        expected = np.concatenate([[vel[0], r_n * thetadot, vel[2]],
                                    rot @ wdot + thetadot * np.array([w[1], -w[0], 0.0])])
         scale = np.abs(expected).max()
         np.testing.assert_allclose(mine, expected, rtol=0, atol=1e-10 * scale)
@@ -170,7 +175,8 @@ def test_the_tracer_equations_are_the_cartesian_equations_rewritten(kind):
         smp = stepper.flow_sample(sim._kind, sim._prm, sim._tab, sim._g, stepper.CARTESIAN,
                                   *xf)
         n = np.array(stepper._derivative(smp, coef, c, lam, rate, (*xf, *wf),
-                                         (stepper.CARTESIAN, phi, 0.0, omega, strain), tau))
+                                         (stepper.CARTESIAN, phi, 0.0, omega, strain, 0.0),
+                                         tau))
         mine = np.concatenate([n[:3] - wf + [0.0, 0.0, strain * z], n[3:] - lam * wf])
         expected = np.concatenate([rot @ xdot - omega * np.array([-xf[1], xf[0], 0.0]),
                                    rot @ wdot + omega * np.array([wf[1], -wf[0], 0.0])])

@@ -4,7 +4,7 @@ residence, and the tight reference agrees with an independent solver (scipy Rada
 Reference cases: the BV with the SRM gas (msg_configs/bv_thesis.yaml, Schiller–Naumann) from
 r/a = 0.1, z/a = 0.001 (thesis Fig. 5-4), and the SRM reference from the burning surface
 (r/a = 0.99, z/a = 0.1, density ratio 500), with the gas velocity; drag only and all forces.
-The reference trajectory is the engine at tolerance 1e-12, itself checked against Radau.
+The reference trajectory is the engine at tolerance 1e-13, itself checked against Radau.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from particle_sim.physics.params_file import read_params_file
 
 OTHER_FORCES = ('faxen', 'virtual_mass', 'pressure_gradient', 'saffman', 'gravity')
 SAMPLE_TIMES = (0.002, 0.005, 0.01, 0.02, 0.05)  # s, where the trajectories are compared
-TIGHT = 1e-12
+TIGHT = 1e-13  # at 1e-12 the 5 um particle with every force is 1.0e-8 a off (docs/TRACER.md)
 BV_SIZES = (1e-6, 5e-6, 25e-6, 50e-6)
 SRM_SIZES = (10e-6, 100e-6, 500e-6)
 
@@ -130,7 +130,7 @@ def test_the_global_error_falls_with_the_tolerance(chamber, forces, diameter):
     ('bv', 'drag', 1e-6, 0.005), ('bv', 'all', 5e-6, 0.005), ('bv', 'drag', 25e-6, 0.02),
     ('bv', 'all', 50e-6, 1.0), ('srm', 'all', 100e-6, 1.0)])
 def test_the_tight_reference_agrees_with_radau(chamber, forces, diameter, t_end):
-    """The engine at tolerance 1e-12 against scipy Radau (rtol 1e-11, independent right-hand
+    """The engine at tolerance 1e-13 against scipy Radau (rtol 1e-11, independent right-hand
     side on the exact flow profiles): positions within 1e-8 a, fates alike."""
     sim = Simulation(scenario(case_params(chamber, forces)))
     x0, v0, d, rho = start(sim, chamber, diameter)

@@ -154,15 +154,15 @@ _ERR_SCALE, _ERR_MANTISSA, _ERR_INVERSE, _ERR_SERIES = power_tables(repr(-ALPHA)
 _PREV_SCALE, _PREV_MANTISSA, _PREV_INVERSE, _PREV_SERIES = power_tables(repr(BETA))
 TWO_PI = 2.0 * math.pi
 # The tracer's memory of a particle between calls (`ParticleSet.memo`, one row per particle):
-# its last accepted step, for the dense output (frame form, angle phi, r_n, spin, strain;
+# its last accepted step, for the dense output (frame form, angle phi, r_n, spin, strain, shear;
 # frozen drag slope lam; length h; start state; N at the start, at stage 5 (h / 2) and at the
 # result), the state the next step starts from (its frame angle, state, gas sample and drag
 # rate there) and the chamber-frame state the call left in `state` (the memory holds while
 # that is unchanged).
-(M_FORM, M_PHI, M_RN, M_SPIN, M_STRAIN, M_LAM, M_H) = range(7)
-M_START, M_N1, M_N5, M_NEND = 7, 13, 19, 25
-M_PHI_NEXT, M_NEXT, M_SAMPLE, M_RATE, M_OUT = 31, 32, 38, 53, 54
-MEMO_SIZE = 60
+(M_FORM, M_PHI, M_RN, M_SPIN, M_STRAIN, M_SHEAR, M_LAM, M_H) = range(8)
+M_START, M_N1, M_N5, M_NEND = 8, 14, 20, 26
+M_PHI_NEXT, M_NEXT, M_SAMPLE, M_RATE, M_OUT = 32, 33, 39, 54, 55
+MEMO_SIZE = 61
 
 
 def geometry(radius, velocity, length, surface_contact, wall_radius, max_step, step_fraction,
@@ -227,7 +227,7 @@ def flow_velocity(kind, prm, tab, g, x, y, z):
 
 @tracer_jit(inline='always')
 def _phi(z):
-    """(e^z, phi_1(z), phi_2(z), phi_3(z), phi_4(z)), phi_k(z) = sum_j z^j / (j + k)!."""
+    """(e^z, phi_1(z), ..., phi_5(z)), phi_k(z) = sum_j z^j / (j + k)!."""
     if abs(z) < 1.0:
         return _phi_series(z)
     return _phi_of_exp(z, math.exp(z))
@@ -244,15 +244,16 @@ def _phi_twice(z):
 
 @tracer_jit(inline='always')
 def _phi_series(z):
-    """_phi for |z| < 1, from the series: to z^16 (its rest < 1e-19 of phi_4), to z^8 for
+    """_phi for |z| < 1, from the series: to z^15 (its rest < 1e-17 of phi_5), to z^8 for
     |z| < 1/8 (the frozen strain's x = S h, a heavy particle's short step)."""
-    p4 = 0.0
-    for j in range(16 if abs(z) >= 0.125 else 8, -1, -1):
-        p4 = p4 * z + _INV_FACTORIAL[j + 4]
+    p5 = 0.0
+    for j in range(15 if abs(z) >= 0.125 else 8, -1, -1):
+        p5 = p5 * z + _INV_FACTORIAL[j + 5]
+    p4 = 1.0 / 24.0 + z * p5
     p3 = 1.0 / 6.0 + z * p4
     p2 = 0.5 + z * p3
     p1 = 1.0 + z * p2
-    return 1.0 + z * p1, p1, p2, p3, p4
+    return 1.0 + z * p1, p1, p2, p3, p4, p5
 
 
 @tracer_jit(inline='always')
@@ -263,7 +264,7 @@ def _phi_of_exp(z, e):
     p2 = (p1 - 1.0) * inv_z
     p3 = (p2 - 0.5) * inv_z
     p4 = (p3 - 1.0 / 6.0) * inv_z
-    return e, p1, p2, p3, p4
+    return e, p1, p2, p3, p4, (p4 - 1.0 / 24.0) * inv_z
 
 
 @tracer_jit
@@ -297,8 +298,9 @@ def _frame_angle(fr, p, tau):
 @tracer_jit(inline='always')
 def _rates(smp, coef, c, p, fr, tau):
     """The parts of N (`_derivative`) that do not depend on the drag: N_x (m/s; its z part
-    u_z - strain z, the strain fr[4] frozen in the linear part) and K = G (u - w) - a(w) +
-    spin J w (m/s^2), N_w = (lam - lambda(w)) w + K."""
+    u_z - strain z and its psi part less shear (r - r_n), the strain fr[4] and the shear fr[5]
+    frozen in the linear part) and K = G (u - w) - a(w) + spin J w (m/s^2), N_w = (lam -
+    lambda(w)) w + K."""
     wx, wy, wz = p[3], p[4], p[5]
     ux, uy, uz = smp[UX], smp[UY], smp[UZ]
     vx, vy, vz = ux - wx, uy - wy, uz - wz
@@ -306,7 +308,7 @@ def _rates(smp, coef, c, p, fr, tau):
         inv_r = 1.0 / p[0] if p[0] > 0.0 else math.nan  # a stage across the axis: retried
         spin = vy * inv_r
         rho = fr[2] * inv_r
-        nx, ny = ux, rho * uy + (1.0 - rho) * wy
+        nx, ny = ux, rho * uy + (1.0 - rho) * wy - fr[5] * (p[0] - fr[2])
     else:
         spin = fr[3]
         nx, ny = ux + spin * p[1], uy - spin * p[0]
@@ -344,18 +346,21 @@ def _stage(kind, prm, tab, g, coef, c, lam, fr, tau, p):
 
 @tracer_jit(inline='always')
 def _start(s, k):
-    """exp(c hL) applied to s = (x, w), k = (cx, cw, ez, cxz): (x + cx w, cw w) for r and psi
-    (or x and y), (ez z + cxz w_z, cw w_z) for z."""
-    cx, cw, ez, cxz = k
-    return (s[0] + cx * s[3], s[1] + cx * s[4], ez * s[2] + cxz * s[5], cw * s[3], cw * s[4],
-            cw * s[5])
+    """exp(c hL) applied to s = (x, w) at a step's start (r = r_n), k = (cx, cw, ez, cxz,
+    gw): (x + cx w, cw w) for r and psi (or x and y), psi also gw w_r, (ez z + cxz w_z, cw w_z)
+    for z."""
+    cx, cw, ez, cxz, gw = k
+    return (s[0] + cx * s[3], s[1] + cx * s[4] + gw * s[3], ez * s[2] + cxz * s[5], cw * s[3],
+            cw * s[4], cw * s[5])
 
 
 @tracer_jit(inline='always')
 def _plus(p, k, f):
-    """p = (x, w) plus N = f with the weights k = (a_x, beta, a_w, a_z, beta_z): a_x N_x +
-    beta N_w in the position (a_z, beta_z for z), a_w N_w in the slip."""
-    return (p[0] + k[0] * f[0] + k[1] * f[3], p[1] + k[0] * f[1] + k[1] * f[4],
+    """p = (x, w) plus N = f with the weights k = (a_x, beta, a_w, a_z, beta_z, g_r, g_w):
+    a_x N_x + beta N_w in the position (a_z, beta_z for z; psi also g_r N_r + g_w N_w_r), a_w
+    N_w in the slip."""
+    return (p[0] + k[0] * f[0] + k[1] * f[3],
+            p[1] + k[0] * f[1] + k[1] * f[4] + k[5] * f[0] + k[6] * f[3],
             p[2] + k[3] * f[2] + k[4] * f[5], p[3] + k[2] * f[3], p[4] + k[2] * f[4],
             p[5] + k[2] * f[5])
 
@@ -371,11 +376,13 @@ def _coefficients(q0, q1, q2, q3, p0, p1, p2, p3):
             a52, a54, p1 - 3.0 * p2 + 4.0 * p3, 4.0 * p3 - p2, 4.0 * p2 - 8.0 * p3)
 
 
-# phi_0..phi_3 at 0, and _coefficients there (the r and psi rows: a classical Runge–Kutta
-# method)
+# phi_0..phi_3 at 0; _coefficients there (the r and psi rows: a classical Runge–Kutta method)
+# and their derivatives there (phi_k'(0) = 1/(k + 1)!, of phi_k(x / 2) half that)
 _AT_ZERO_PHI = (1.0, 1.0, 0.5, 1.0 / 6.0)
 _AT_ZERO = (1.0, 1.0, 0.5, 0.0, 0.5, 0.0, 0.5, 0.25, 0.125, 0.0, 1.0 / 6.0, 1.0 / 6.0,
             2.0 / 3.0)
+_SLOPE_AT_ZERO = _coefficients.py_func(0.5, 0.25, 1.0 / 12.0, 1.0 / 48.0, 1.0, 0.5, 1.0 / 6.0,
+                                       1.0 / 24.0)
 
 
 @tracer_jit(inline='always')
@@ -398,39 +405,47 @@ def _phi_divided(x, y, px, py):
 
 
 @tracer_jit(inline='always')
-def _weights(j, cp, sl, po, cz, h):
-    """The weights (h a_x, h beta, h a_w, h a_z, h beta_z) of N_x and N_w in a stage's position
-    and slip (`_plus`) for coefficient j of `_coefficients`. Each coefficient A(hL) is, per
-    block [[x, -h], [0, y]] of hL, [[A(x), -h (A(x) - A(y)) / (x - y)], [0, A(y)]]: A at the
-    slip's eigenvalue y = -lam h (sl), at the position's (0 for r and psi: _AT_ZERO; the frozen
-    strain times h for z: po), and its divided differences (cp for r and psi, cz for z)."""
-    return h * _AT_ZERO[j], -h * h * cp[j], h * sl[j], h * po[j], -h * h * cz[j]
+def _weights(j, cp, sl, po, cz, gw, h, shear):
+    """The weights (h a_x, h beta, h a_w, h a_z, h beta_z, h g_r, h g_w) of N_x and N_w in a
+    stage's position and slip (`_plus`) for coefficient j of `_coefficients`. Each coefficient
+    A(hL) is, per block [[x, -h], [0, y]] of hL, [[A(x), -h (A(x) - A(y)) / (x - y)], [0,
+    A(y)]]: A at the slip's eigenvalue y = -lam h (sl), at the position's (0 for r and psi:
+    _AT_ZERO; the frozen strain times h for z: po), and its divided differences (cp for r and
+    psi, cz for z). The shear C couples r into psi (psi' = C (r - r_n) - w_theta + N_psi): in
+    psi's row A(hL) has h C A'(0) on r and -h^2 C A[0, 0, y] on w_r, the paths psi <- r and
+    psi <- r <- w_r of the triangular (psi, r, w_theta, w_r) matrix, with its confluent divided
+    difference gw = A[0, 0, y] (of phi_k(c x): c^2 phi_(k+2)(c y))."""
+    return (h * _AT_ZERO[j], -h * h * cp[j], h * sl[j], h * po[j], -h * h * cz[j],
+            h * h * shear * _SLOPE_AT_ZERO[j], -h * h * h * shear * gw[j])
 
 
 @tracer_jit(inline='always')
-def _exp_weights(j, cp, sl, po, cz, h):
-    """The weights (cx, cw, ez, cxz) of exp(c hL) (`_start`), c = 1/2 for j = 0, 1 for j = 1."""
-    return -h * cp[j], sl[j], po[j], -h * cz[j]
+def _exp_weights(j, cp, sl, po, cz, gw, h, shear):
+    """The weights (cx, cw, ez, cxz, gw) of exp(c hL) (`_start`), c = 1/2 for j = 0, 1 for
+    j = 1."""
+    return -h * cp[j], sl[j], po[j], -h * cz[j], -h * h * shear * gw[j]
 
 
 @tracer_jit
 def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
     """One step of length h (s) of the stiff-order-4 exponential Runge–Kutta method of
     Hochbruck & Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19) from the state s0 =
-    (position, slip) of frame fr, where N is f1 (`_derivative` with the drag rate lam, 1/s,
-    and the axial strain fr[4], 1/s, frozen for the step).
+    (position, slip) of frame fr, where N is f1 (`_derivative` with the drag rate lam, the
+    axial strain fr[4] and the shear fr[5], 1/s, frozen for the step).
 
     Each coefficient a_ij(hL), b_j(hL) is a combination of phi_k(c hL), c in {1/2, 1}, for the
-    blocks L = [[0, -1], [0, -lam]] (r, psi) and [[strain, -1], [0, -lam]] (z): the weights
-    below are those of N_x and N_w in the position and slip of each stage (`_weights`).
+    blocks L = [[0, -1], [0, -lam]] (r, psi) and [[strain, -1], [0, -lam]] (z), psi coupled to
+    r by the shear: the weights below are those of N_x and N_w in the position and slip of
+    each stage (`_weights`).
     Returns the new state; for the error estimate, the fourth stage's N (the stage at t + h);
     for the dense output, the fifth's (at t + h / 2); and the fourth's weights in the result.
     """
     y = -lam * h
-    (e2, q1, q2, q3, q4), (e1, p1, p2, p3, p4) = _phi_twice(y)  # phi_k(c y), c = 1/2, 1
+    (e2, q1, q2, q3, q4, q5), (e1, p1, p2, p3, p4, p5) = _phi_twice(y)  # phi_k(c y), c = 1/2, 1
     sl = _coefficients(e2, q1, q2, q3, e1, p1, p2, p3)
-    # (A(0) - A(y)) / -y: phi_k(c y) - 1/k! = c y phi_(k+1)(c y)
+    # (A(0) - A(y)) / -y: phi_k(c y) - 1/k! = c y phi_(k+1)(c y); A[0, 0, y]: c^2 phi_(k+2)
     cp = _coefficients(0.5 * q1, 0.5 * q2, 0.5 * q3, 0.5 * q4, p1, p2, p3, p4)
+    gw = _coefficients(0.25 * q2, 0.25 * q3, 0.25 * q4, 0.25 * q5, p2, p3, p4, p5)
     po, cz = _AT_ZERO, cp
     if fr[4] > 0.0:
         x = fr[4] * h
@@ -440,16 +455,21 @@ def etd_step(kind, prm, tab, g, coef, c, lam, fr, h, f1, s0):
         po = _coefficients(xh[0], xh[1], xh[2], xh[3], xf[0], xf[1], xf[2], xf[3])
         cz = _coefficients(0.5 * dh[0], 0.5 * dh[1], 0.5 * dh[2], 0.5 * dh[3], df[0], df[1],
                            df[2], df[3])
-    k21, k31, k32 = (_weights(2, cp, sl, po, cz, h), _weights(3, cp, sl, po, cz, h),
-                     _weights(4, cp, sl, po, cz, h))
-    k41, k42 = _weights(5, cp, sl, po, cz, h), _weights(6, cp, sl, po, cz, h)
-    k51, k52, k54 = (_weights(7, cp, sl, po, cz, h), _weights(8, cp, sl, po, cz, h),
-                     _weights(9, cp, sl, po, cz, h))
-    kb1, kb4, kb5 = (_weights(10, cp, sl, po, cz, h), _weights(11, cp, sl, po, cz, h),
-                     _weights(12, cp, sl, po, cz, h))
+    sh = fr[5]
+    k21 = _weights(2, cp, sl, po, cz, gw, h, sh)
+    k31 = _weights(3, cp, sl, po, cz, gw, h, sh)
+    k32 = _weights(4, cp, sl, po, cz, gw, h, sh)
+    k41 = _weights(5, cp, sl, po, cz, gw, h, sh)
+    k42 = _weights(6, cp, sl, po, cz, gw, h, sh)
+    k51 = _weights(7, cp, sl, po, cz, gw, h, sh)
+    k52 = _weights(8, cp, sl, po, cz, gw, h, sh)
+    k54 = _weights(9, cp, sl, po, cz, gw, h, sh)
+    kb1 = _weights(10, cp, sl, po, cz, gw, h, sh)
+    kb4 = _weights(11, cp, sl, po, cz, gw, h, sh)
+    kb5 = _weights(12, cp, sl, po, cz, gw, h, sh)
     hh = 0.5 * h
-    half = _start(s0, _exp_weights(0, cp, sl, po, cz, h))
-    full = _start(s0, _exp_weights(1, cp, sl, po, cz, h))
+    half = _start(s0, _exp_weights(0, cp, sl, po, cz, gw, h, sh))
+    full = _start(s0, _exp_weights(1, cp, sl, po, cz, gw, h, sh))
     f2 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh, _plus(half, k21, f1))
     f3 = _stage(kind, prm, tab, g, coef, c, lam, fr, hh, _plus(_plus(half, k31, f1), k32, f2))
     s23 = (f2[0] + f3[0], f2[1] + f3[1], f2[2] + f3[2], f2[3] + f3[3], f2[4] + f3[4],
@@ -562,15 +582,22 @@ def _initial_step(g, smp):
 
 
 @tracer_jit
-def _error_norm(g, lam, f4, f5, kb4):
+def _error_norm(g, lam, f4, f5, kb4, sheared):
     """The step's error estimate over the tolerance (docs/TRACER.md): b_4(hL) (N4 - N5), the
     difference of the method and its embedded third-order twin; position (r, psi = r_n dtheta,
-    z or x, y, z) by a, slip by max(U, lam a) (a slip error fades within 1 / lam)."""
+    z or x, y, z) by a, slip by max(U, lam a) (a slip error fades within 1 / lam). psi's part
+    also carries r's, turned into psi over the step by the frozen shear: `sheared` = |C| h / 2."""
     dx = dw = 0.0
+    err_r = 0.0
     for k in range(3):
         dnx, dnw = f4[k] - f5[k], f4[k + 3] - f5[k + 3]
         bx, bw = (kb4[3], kb4[4]) if k == 2 else (kb4[0], kb4[1])
-        dx = max(dx, abs(bx * dnx + bw * dnw))
+        e = bx * dnx + bw * dnw
+        if k == 0:
+            err_r = abs(e)
+        elif k == 1:
+            e = abs(e + kb4[5] * (f4[0] - f5[0]) + kb4[6] * (f4[3] - f5[3])) + sheared * err_r
+        dx = max(dx, abs(e))
         dw = max(dw, abs(kb4[2] * dnw))
     return max(dx / g[RADIUS], dw / _speed_scale(g, lam)) / g[TOLERANCE]
 
@@ -638,18 +665,27 @@ def _to_cartesian(fr, p, smp, tau):
 
 
 @tracer_jit(inline='always')
-def _dense_pair(memo, i, k, tau, po, cp, sl):
-    """Component k of _dense: (position, slip), from the block's phi_k (k = 0..3) at its
-    position's eigenvalue (po), their divided differences (cp) and phi_k at -lam tau (sl)."""
+def _quadratic(memo, i, k):
+    """Component k of particle i's remembered step: start (position, slip) and the quadratic
+    A + B s + C s^2 of N through its values at s = 0, h / 2 and h: (x0, w0, A_x, B_x, C_x,
+    A_w, B_w, C_w)."""
     h = memo[i, M_H]
-    x0, w0 = memo[i, M_START + k], memo[i, M_START + 3 + k]
     a_x, a_w = memo[i, M_N1 + k], memo[i, M_N1 + 3 + k]
     m_x, m_w = memo[i, M_N5 + k], memo[i, M_N5 + 3 + k]
     e_x, e_w = memo[i, M_NEND + k], memo[i, M_NEND + 3 + k]
     inv_h = 1.0 / h
-    b_x, b_w = (4.0 * m_x - 3.0 * a_x - e_x) * inv_h, (4.0 * m_w - 3.0 * a_w - e_w) * inv_h
-    c_x = 2.0 * (a_x - 2.0 * m_x + e_x) * inv_h * inv_h
-    c_w = 2.0 * (a_w - 2.0 * m_w + e_w) * inv_h * inv_h
+    return (memo[i, M_START + k], memo[i, M_START + 3 + k], a_x,
+            (4.0 * m_x - 3.0 * a_x - e_x) * inv_h, 2.0 * (a_x - 2.0 * m_x + e_x) * inv_h * inv_h,
+            a_w, (4.0 * m_w - 3.0 * a_w - e_w) * inv_h,
+            2.0 * (a_w - 2.0 * m_w + e_w) * inv_h * inv_h)
+
+
+@tracer_jit(inline='always')
+def _dense_pair(q, tau, po, cp, sl):
+    """One component of _dense: (position, slip), from its _quadratic q, the block's phi_k
+    (k = 0..3) at its position's eigenvalue (po), their divided differences (cp) and phi_k at
+    -lam tau (sl)."""
+    x0, w0, a_x, b_x, c_x, a_w, b_w, c_w = q
     w = sl[0] * w0 + tau * (sl[1] * a_w + tau * (sl[2] * b_w + 2.0 * tau * sl[3] * c_w))
     x = (po[0] * x0 - tau * cp[0] * w0 + tau * (po[1] * a_x - tau * cp[1] * a_w)
          + tau * tau * (po[2] * b_x - tau * cp[2] * b_w)
@@ -663,18 +699,25 @@ def _dense(memo, i, tau):
     frame (docs/TRACER.md, "Dense output"): N as the quadratic A + B s + C s^2 through its
     values at the step's start, at stage 5 (h / 2) and at the result, integrated with the
     linear part exactly, u(tau) = exp(tau L) u_n + tau phi_1(tau L) A + tau^2 phi_2(tau L) B
-    + 2 tau^3 phi_3(tau L) C."""
+    + 2 tau^3 phi_3(tau L) C; psi's row with the shear's coupling to r (r = r_n at the
+    start): C (tau^2 (A_r / 2 - tau phi_3 A_wr) + tau^3 (B_r / 6 - tau phi_4 B_wr)
+    + 2 tau^4 (C_r / 24 - tau phi_5 C_wr) - tau^2 phi_2 w_r0)."""
     y = -memo[i, M_LAM] * tau
     sl = _phi(y)
     cp = (sl[1], sl[2], sl[3], sl[4])  # (phi_k(0) - phi_k(y)) / -y = phi_(k+1)(y)
-    x0, w0 = _dense_pair(memo, i, 0, tau, _AT_ZERO_PHI, cp, sl)
-    x1, w1 = _dense_pair(memo, i, 1, tau, _AT_ZERO_PHI, cp, sl)
+    qr = _quadratic(memo, i, 0)
+    x0, w0 = _dense_pair(qr, tau, _AT_ZERO_PHI, cp, sl)
+    x1, w1 = _dense_pair(_quadratic(memo, i, 1), tau, _AT_ZERO_PHI, cp, sl)
+    r0, wr0, a_r, b_r, c_r, a_wr, b_wr, c_wr = qr
+    x1 += memo[i, M_SHEAR] * tau * tau * (
+        a_r / 2.0 - tau * sl[3] * a_wr - sl[2] * wr0
+        + tau * (b_r / 6.0 - tau * sl[4] * b_wr + tau * (c_r / 12.0 - 2.0 * tau * sl[5] * c_wr)))
     po, cz = _AT_ZERO_PHI, cp
     if memo[i, M_STRAIN] > 0.0:
         x = memo[i, M_STRAIN] * tau
         px = _phi(x)
         po, cz = (px[0], px[1], px[2], px[3]), _phi_divided(x, y, px, sl)
-    x2, w2 = _dense_pair(memo, i, 2, tau, po, cz, sl)
+    x2, w2 = _dense_pair(_quadratic(memo, i, 2), tau, po, cz, sl)
     return x0, x1, x2, w0, w1, w2
 
 
@@ -682,7 +725,7 @@ def _dense(memo, i, tau):
 def _dense_output(kind, prm, tab, g, memo, i, tau):
     """The chamber-frame state (x, v), SI, tau (s) into particle i's remembered step."""
     fr = (int(memo[i, M_FORM]), memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN],
-          memo[i, M_STRAIN])
+          memo[i, M_STRAIN], memo[i, M_SHEAR])
     p = _dense(memo, i, tau)  # at (r, 0, z) the Cartesian gas velocity is the local one
     gas = flow_velocity(kind, prm, tab, g, p[0], p[1] if fr[0] == CARTESIAN else 0.0, p[2])
     return _to_cartesian(fr, p, gas, tau)
@@ -691,7 +734,8 @@ def _dense_output(kind, prm, tab, g, memo, i, tau):
 @tracer_jit
 def _remember_step(memo, i, fr, lam, h, s, f1, f5, f_end):
     """Keep particle i's accepted step for _dense (the layout of MEMO_SIZE)."""
-    memo[i, M_FORM], memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN], memo[i, M_STRAIN] = fr
+    (memo[i, M_FORM], memo[i, M_PHI], memo[i, M_RN], memo[i, M_SPIN], memo[i, M_STRAIN],
+     memo[i, M_SHEAR]) = fr
     memo[i, M_LAM], memo[i, M_H] = lam, h
     for k in range(6):
         memo[i, M_START + k] = s[k]
@@ -787,7 +831,9 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
             form = MERIDIONAL
         spin = 0.5 * (smp0[G_YX] - smp0[G_XY]) if form == CARTESIAN else 0.0
         strain = max(smp0[G_ZZ], 0.0)  # frozen into the (z, w_z) block when the flow stretches
-        fr = (form, phi, s[0], spin, strain)
+        # r_n d(u_theta / r)/dr, frozen into psi's coupling to r (the local G_theta_r + G_r_theta)
+        shear = smp0[G_YX] + smp0[G_XY] if form == MERIDIONAL else 0.0
+        fr = (form, phi, s[0], spin, strain, shear)
         h = min(h, _step_bound(g, smp0))
         lam = drag_slope(coef, rate0)
         f1 = _with_drag((k0[0], k0[1], k0[2] - strain * s[2], k0[3], k0[4], k0[5]), lam, rate0,
@@ -804,7 +850,7 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
                 rate1 = drag_rate(coef, c, e[3], e[4], e[5])
                 k_end = _rates(smp1, coef, c, e, fr, h_try)
                 f_end = _with_drag(k_end, lam, rate1, e)
-                err = _error_norm(g, lam, f4, f_end, kb4)
+                err = _error_norm(g, lam, f4, f_end, kb4, 0.5 * abs(shear) * h_try)
             which, best = ALIVE, h_try
             if err <= 1.0:
                 which = _crossed(form, e, r_wall, z_head, length)
@@ -878,7 +924,7 @@ def _advance_one(kind, prm, tab, g, c, walls, state, memo, lead, i, diameter, de
         phi, s, smp0, rate0 = phi_next, s_next, smp1, rate1
         carried = carry and form == MERIDIONAL
         k0 = (k_end[0], smp1[UY], smp1[UZ], k_end[3], k_end[4], k_end[5])
-    out = _to_cartesian((form, phi, s[0], 0.0, 0.0), s, smp0, 0.0)
+    out = _to_cartesian((form, phi, s[0], 0.0, 0.0, 0.0), s, smp0, 0.0)
     if t_reached[i] < dt:  # paused: the next pass starts from the chamber-frame state
         for k in range(6):
             state[k, i] = out[k]
