@@ -27,11 +27,15 @@ linear part L = [[0, -1], [0, -lambda_n]] (per component pair (position, slip)),
 the explicit remainder N. The axial pair also has the gas's axial strain S = du_z/dz at the start
 frozen in when the flow stretches (S > 0): L_z = [[S, -1], [0, -lambda_n]], N_z = u_z - S z, so
 that a particle rising with the gas (u_z = z Z(r) in both chambers) has its axial growth
-integrated exactly. The step is the stiff-order-4 exponential Runge–Kutta method of Hochbruck &
-Ostermann (2005, SIAM J. Numer. Anal. 43, eq. 5.19), whose coefficients A(hL) are combinations
-of phi_k(c hL), c in {1/2, 1}; for a block [[x, -h], [0, y]] of hL (x = 0 or S h, y = -lambda_n h)
+integrated exactly; and the shear C = r_n d(u_theta / r)/dr couples r into psi (psi' = C (r -
+r_n) - w_theta + N_psi), so that the swirl's change with radius is exact too. The step is the
+stiff-order-4 exponential Runge–Kutta method of Hochbruck & Ostermann (2005, SIAM J. Numer.
+Anal. 43, eq. 5.19), whose coefficients A(hL) are combinations of phi_k(c hL), c in {1/2, 1};
+for a block [[x, -h], [0, y]] of hL (x = 0 or S h, y = -lambda_n h)
 
     A(hL) = [[A(x), -h (A(x) - A(y)) / (x - y)], [0, A(y)]],
+
+and psi's row has h C A'(0) on r and -h^2 C A[0, 0, y] on w_r (`_weights`),
 
 so a particle of any response time tau_p is stable and accurate at any step, and for
 lambda h -> 0 the scheme is a classical fourth-order Runge–Kutta method.
