@@ -4,7 +4,7 @@ tests/test_tracer_tolerance.py, each particle to its fate at tolerances 1e-4 ...
     .venv/bin/python bench/tolerance.py [--chamber bv|srm] [--forces drag|all] [--json]
 
 Error: distance / a of the fate (exit, wall, headwall) point from the engine's at tolerance
-1e-12 (which tests/test_tracer_tolerance.py checks against scipy Radau to 1e-8 a). Steps: the
+1e-13 (which tests/test_tracer_tolerance.py checks against scipy Radau to 1e-8 a). Steps: the
 fate event's accepted steps. Prints a markdown table.
 """
 
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rows = []
     for d in SIZES[args.chamber]:
-        ref = fate(args.chamber, args.forces, d, 1e-12)
+        ref = fate(args.chamber, args.forces, d, 1e-13)
         for tol in TOLERANCES:
             ev = fate(args.chamber, args.forces, d, tol)
             gap = np.linalg.norm([ev[c] - ref[c] for c in 'xyz']) / 0.1
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
                          'error_over_a': float(gap), 'steps': ev['steps'],
                          'rejected': ev['rejected']})
     print(f'{args.chamber}, {args.forces}: fate-point error / a (steps) against the engine at '
-          f'tolerance 1e-12\n')
+          f'tolerance 1e-13\n')
     print('| D (um) | ' + ' | '.join(f'{t:.0e}' for t in TOLERANCES) + ' |')
     print('| --- ' * (len(TOLERANCES) + 1) + '|')
     for d in SIZES[args.chamber]:

@@ -340,7 +340,18 @@ def test_the_particles_rising_in_the_inner_vortex_spend_no_steps_on_the_axial_gr
     axial velocity grows as u_z = z Z(r): with the strain Z(r_n) frozen into the (z, w_z) block
     the growth is integrated exactly, and it exits within 300 steps (meridional Radau at rtol
     1e-8: 287; 480 with the growth in the explicit remainder, where z's error estimate set the
-    step)."""
+    step; 112 with the swirl's shear frozen too, next test)."""
     fate = bv_reference_fate(1e-6, 0.1, 'drag')
     assert fate['type'] == 'exit'
     assert fate['steps'] <= 300, fate['steps']
+
+
+@pytest.mark.parametrize('r', [0.1, 0.9])
+def test_the_young_particles_spend_no_steps_on_the_swirls_shear(r):
+    """The 5 um BV reference particle starts at the headwall, where the swirl's shear r_n
+    d(u_theta / r)/dr is up to ~1.5e4 1/s: with it frozen into the linear part as psi's coupling
+    to r, psi's estimate no longer sets the step, and it exits within 350 steps from either
+    start (271 and 297; with the shear in the explicit remainder 533 and 632)."""
+    fate = bv_reference_fate(5e-6, r, 'drag')
+    assert fate['type'] == 'exit'
+    assert fate['steps'] <= 350, fate['steps']
