@@ -114,11 +114,11 @@ def test_event_time_and_place_follow_the_tolerance_with_all_forces(diameter, cas
 @pytest.mark.parametrize(('case', 'diameter'), EVENT_CASES)
 def test_event_position_converges_thesis_model(diameter, case):
     """With the thesis's trajectory models (Stokes drag only in the BV, plus gravity in the SRM)
-    the event's 3-D position moves by < 1e-5 a from the default tolerance to 100x tighter.
-    (After ~100 swirl revolutions the azimuth at the BV exit is the hardest number to
+    the event's 3-D position moves by < 1e-5 a from the default tolerance (1e-9) to 100x
+    tighter. (After ~100 swirl revolutions the azimuth at the BV exit is the hardest number to
     converge.)"""
     model = THESIS_BV_MODEL if case == 'exit' else {**THESIS_BV_MODEL, 'forces.gravity': True}
-    e1, e2 = (located_event(case, diameter, tol, model) for tol in (1e-8, 1e-10))
+    e1, e2 = (located_event(case, diameter, tol, model) for tol in (1e-9, 1e-11))
     moved = np.linalg.norm([e1[c] - e2[c] for c in 'xyz'])
     assert moved < 1e-5 * 0.1
     assert abs(e1['t'] - e2['t']) < 1e-5 * e1['t']

@@ -712,7 +712,7 @@ def _dense(memo, i, tau):
     qr = _quadratic(memo, i, 0)
     x0, w0 = _dense_pair(qr, tau, _AT_ZERO_PHI, cp, sl)
     x1, w1 = _dense_pair(_quadratic(memo, i, 1), tau, _AT_ZERO_PHI, cp, sl)
-    r0, wr0, a_r, b_r, c_r, a_wr, b_wr, c_wr = qr
+    _, wr0, a_r, b_r, c_r, a_wr, b_wr, c_wr = qr
     x1 += memo[i, M_SHEAR] * tau * tau * (
         a_r / 2.0 - tau * sl[3] * a_wr - sl[2] * wr0
         + tau * (b_r / 6.0 - tau * sl[4] * b_wr + tau * (c_r / 12.0 - 2.0 * tau * sl[5] * c_wr)))
