@@ -263,10 +263,12 @@ def test_node_reports_no_nan_positions_and_finite_events(fresh):
 
 def test_diagnostics_give_steps_and_the_engine_slows_instead_of_the_tick(fresh):
     """/diagnostics reports the tracer's steps per tick; with more work than a tick can hold
-    (3 000 particles of 25 um near the headwall at real-time factor 1: ~250 steps each in a
-    1/30 s tick, ~0.1 s of the tracer on a machine 3x faster than this one; each lives 0.1 s)
-    the engine advances less per tick and the achieved real-time factor says so."""
-    fresh.send('{count: 3000, position: {r: 0.5, z: 0.01}, spread: {r: 0.8, theta: 6.283}, '
+    (12 000 particles of 25 um near the headwall at real-time factor 1, each living ~0.1 s in
+    ~450 steps: ~5e6 steps, over a second of the tracer for 0.1 s of simulated time; 3 000 were
+    enough before the tracer's linear part took the strain and the shear, but now leave within
+    the 2 s the achieved factor is taken over) the engine advances less per tick and the
+    achieved real-time factor says so."""
+    fresh.send('{count: 12000, position: {r: 0.5, z: 0.01}, spread: {r: 0.8, theta: 6.283}, '
                'diameter: 25.0e-6, label: heavy}')
     assert fresh.spin_until(lambda: fresh.labelled('heavy', {'injected'}))
     assert fresh.set_param('real_time_factor', 1.0).successful
