@@ -26,7 +26,6 @@ functions are the same (BENCHMARKS.md).
 from __future__ import annotations
 
 import argparse
-import importlib
 import io
 import json
 import os
@@ -40,6 +39,12 @@ from pathlib import Path
 import numba
 import numpy as np
 from tick_parts import MIX  # the mix released as in bench/node_live.py
+
+# in a worker process, the version its PYTHONPATH leads with
+from particle_sim.engine.request import parse_request
+from particle_sim.engine.simulation import Simulation
+from particle_sim.physics.parameters import scenario
+from particle_sim.physics.params_file import read_params_file
 
 REPO = Path(__file__).resolve().parents[1]
 TICK = 0.01 / 30.0  # s of simulated time a tick
@@ -58,16 +63,10 @@ def export_base(rev: str, into: Path) -> None:
         tar.extractall(into, filter='data')
 
 
-def simulation(package: str, n: int):
-    """A Simulation of `package` with n particles of the mix, on bv_reference.yaml."""
-    params_file = importlib.import_module(f'{package}.physics.params_file')
-    parameters = importlib.import_module(f'{package}.physics.parameters')
-    engine = importlib.import_module(f'{package}.engine.simulation')
-    request = importlib.import_module(f'{package}.engine.request')
-    sc = parameters.scenario(params_file.read_params_file(
-        REPO / 'msg_configs' / 'bv_reference.yaml'))
-    sim = engine.Simulation(sc)
-    sim.inject(request.parse_request(MIX % n, sim.request_defaults()))
+def simulation(n: int) -> Simulation:
+    """A Simulation with n particles of the mix, on bv_reference.yaml."""
+    sim = Simulation(scenario(read_params_file(REPO / 'msg_configs' / 'bv_reference.yaml')))
+    sim.inject(parse_request(MIX % n, sim.request_defaults()))
     return sim
 
 
@@ -76,7 +75,7 @@ def worker(n: int, threads: int) -> None:
     advance of TICK, answered with its ms and accepted steps."""
     numba.set_num_threads(threads)
     try:
-        sim = simulation('particle_sim', n)
+        sim = simulation(n)
         sim.warm_up()
     except Exception as exc:  # an older engine: another parameter set, another API
         print(f'error {type(exc).__name__}: {exc}', flush=True)
@@ -93,10 +92,9 @@ def start_worker(args, pythonpath: str | None) -> subprocess.Popen:
     env = dict(os.environ)
     if pythonpath:
         env['PYTHONPATH'] = os.pathsep.join(filter(None, [pythonpath, env.get('PYTHONPATH')]))
-    proc = subprocess.Popen([sys.executable, __file__, '--worker', '--n', str(args.n),
+    return subprocess.Popen([sys.executable, __file__, '--worker', '--n', str(args.n),
                              '--threads', str(args.threads)], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True, env=env)
-    return proc
 
 
 def main() -> None:

@@ -596,12 +596,13 @@ def _error_norm(g, lam, f4, f5, kb4, sheared):
     for k in range(3):
         dnx, dnw = f4[k] - f5[k], f4[k + 3] - f5[k + 3]
         bx, bw = (kb4[3], kb4[4]) if k == 2 else (kb4[0], kb4[1])
-        e = bx * dnx + bw * dnw
+        e = abs(bx * dnx + bw * dnw + (kb4[5] * (f4[0] - f5[0]) + kb4[6] * (f4[3] - f5[3])
+                                       if k == 1 else 0.0))
         if k == 0:
-            err_r = abs(e)
+            err_r = e
         elif k == 1:
-            e = abs(e + kb4[5] * (f4[0] - f5[0]) + kb4[6] * (f4[3] - f5[3])) + sheared * err_r
-        dx = max(dx, abs(e))
+            e += sheared * err_r
+        dx = max(dx, e)
         dw = max(dw, abs(kb4[2] * dnw))
     return max(dx / g[RADIUS], dw / _speed_scale(g, lam)) / g[TOLERANCE]
 
